@@ -1,0 +1,1 @@
+"""The LatticeTwin contract: constants, catalog, messages, keys, codec, bus and client."""

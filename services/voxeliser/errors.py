@@ -9,16 +9,13 @@
 
 from __future__ import annotations
 
+from proto.errors import ServiceError
 
-class VoxeliserError(Exception):
+
+class VoxeliserError(ServiceError):
     """Base of the voxeliser's errors; ``code`` and ``field`` go into the structured reply."""
 
     code: str = "voxeliser_error"
-
-    def __init__(self, message: str, field: str | None = None) -> None:
-        super().__init__(message)
-        self.message = message
-        self.field = field
 
 
 class MeshFormatError(VoxeliserError):
