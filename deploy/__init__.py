@@ -1,0 +1,1 @@
+"""The latticetwin command, the site launcher, pictures and the demo."""

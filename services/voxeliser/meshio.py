@@ -17,7 +17,7 @@ import io
 import math
 import pathlib
 from dataclasses import dataclass
-from typing import Final
+from typing import Any, Final
 
 import numpy as np
 import trimesh
@@ -204,3 +204,221 @@ def _flatten_scene(
 def _arrays(vertices: object, faces: object) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """Plain float64 / int64 copies of a trimesh mesh's arrays (trimesh returns subclasses)."""
     return np.array(vertices, dtype=np.float64), np.array(faces, dtype=np.int64)
+
+
+# -- cleaning --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PrepareReport:
+    """What :func:`prepare` found and changed; counts are triangles unless named otherwise.
+
+    input_triangles / output_triangles: faces before and after cleaning.
+    degenerate_removed: faces with a repeated vertex (after merging) or exactly zero area.
+    duplicates_removed: extra copies of a face with the same vertices and orientation.
+    twin_pairs_removed: opposite-orientation pairs reduced to one face (double-sided mesh only).
+    opposite_pairs_kept: opposite pairs left in place because the mesh is not double-sided:
+        faces shared by touching solids, which cancel correctly under parity.
+    loose_removed: faces that share no edge with any other face (triangle soup); alone they
+        bound no volume, and under parity each would flip every cell behind it.
+    double_sided: more than DOUBLE_SIDED_TWIN_FRACTION of the faces had an opposite twin.
+    bodies: connected components of the cleaned mesh over shared vertices.
+    open_edges: edges of the cleaned mesh used by exactly one face (holes in the surface).
+    misoriented_edges: edges used by two or more faces but not equally often in each
+        direction, the mark of inconsistently wound faces (parity does not mind).
+    warnings: human-readable sentences for the user, in the order found.
+    """
+
+    input_triangles: int
+    output_triangles: int
+    degenerate_removed: int
+    duplicates_removed: int
+    twin_pairs_removed: int
+    opposite_pairs_kept: int
+    loose_removed: int
+    double_sided: bool
+    bodies: int
+    open_edges: int
+    misoriented_edges: int
+    warnings: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class PreparedMesh:
+    """A cleaned mesh and its report.
+
+    mesh: vertices merged and compacted to those the kept faces use, faces in input order.
+    When every face was removed as loose, mesh has no faces but keeps the loose faces'
+    vertices, so that the voxeliser can still lay (and report) the grid over the input.
+    """
+
+    mesh: TriangleMesh
+    report: PrepareReport
+
+
+def prepare(mesh: TriangleMesh) -> PreparedMesh:
+    """Clean a raw mesh for the parity voxeliser and report what was found.
+
+    Merges exactly coincident vertices, drops degenerate faces, removes same-orientation
+    duplicate faces (under parity two copies cancel each other), keeps one face of each
+    opposite-orientation pair when most faces have such a twin (a double-sided mesh would
+    otherwise enclose nothing; isolated pairs are touching solids and stay), and drops loose
+    faces that share no edge with another. Raises MeshFormatError when the mesh is malformed
+    or every face is degenerate.
+    """
+    validate_mesh(mesh)
+    # Adding 0.0 turns -0.0 into 0.0, so that the exact merge cannot split a vertex on a sign.
+    vertices, merged = _merge_rows(mesh.vertices_m + 0.0)
+    faces = merged[mesh.faces]
+
+    corners = vertices[faces]
+    cross = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    degenerate = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2])
+    degenerate |= (faces[:, 0] == faces[:, 2]) | ~cross.any(axis=1)
+    faces = faces[~degenerate]
+    if faces.shape[0] == 0:
+        raise MeshFormatError("every triangle of the mesh is degenerate", field="mesh")
+
+    faces, n_duplicates, n_pairs, double_sided = _remove_duplicates(faces)
+    n_deduplicated = faces.shape[0] + (n_pairs if double_sided else 0)
+    edge, uses, ascending = _edges(faces)
+    loose = (uses[edge] == 1).all(axis=1)
+    if loose.all():
+        vertices, _ = _compact(vertices, faces)
+        faces = np.zeros((0, 3), dtype=np.int64)
+        open_edges = misoriented = bodies = 0
+    else:
+        vertices, faces = _compact(vertices, faces[~loose])
+        edge, uses, ascending = _edges(faces)
+        open_edges = int((uses == 1).sum())
+        misoriented = int(((2 * ascending != uses) & (uses >= 2)).sum())
+        bodies = _count_bodies(vertices.shape[0], faces)
+
+    warnings: list[str] = []
+    if double_sided:
+        warnings.append(
+            f"the mesh is double-sided ({2 * n_pairs} of {n_deduplicated} faces have an "
+            "opposite twin): kept one face of each pair"
+        )
+    if n_duplicates:
+        warnings.append(f"removed {n_duplicates} duplicate faces (same vertices and orientation)")
+    if loose.any():
+        warnings.append(
+            f"removed {int(loose.sum())} loose triangles that share no edge with another "
+            "face: they bound no volume (triangle soup)"
+        )
+    if open_edges:
+        warnings.append(
+            f"{open_edges} edges are open (the surface has holes): inside may be ill-defined"
+        )
+    # After a double-sided mesh is halved the kept faces' orientation is arbitrary, so an
+    # inconsistent-winding warning would only be noise there.
+    if misoriented and not double_sided:
+        warnings.append(f"{misoriented} edges join inconsistently wound faces")
+    report = PrepareReport(
+        input_triangles=mesh.n_triangles,
+        output_triangles=int(faces.shape[0]),
+        degenerate_removed=int(degenerate.sum()),
+        duplicates_removed=n_duplicates,
+        twin_pairs_removed=n_pairs if double_sided else 0,
+        opposite_pairs_kept=0 if double_sided else n_pairs,
+        loose_removed=int(loose.sum()),
+        double_sided=double_sided,
+        bodies=bodies,
+        open_edges=open_edges,
+        misoriented_edges=misoriented,
+        warnings=tuple(warnings),
+    )
+    return PreparedMesh(mesh=TriangleMesh(vertices_m=vertices, faces=faces), report=report)
+
+
+def _group_rows(rows: NDArray[Any]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Group identical rows of an (m, k) array exactly.
+
+    Returns (group (m,) int64: a group id per row, first (g,) int64: the index of each group's
+    first row in input order). A stable lexsort instead of np.unique(axis=0), which is several
+    times slower on the row counts seen here.
+    """
+    order = np.lexsort(rows.T[::-1])
+    ordered = rows[order]
+    starts = np.ones(rows.shape[0], dtype=np.bool_)
+    starts[1:] = (ordered[1:] != ordered[:-1]).any(axis=1)
+    group = np.empty(rows.shape[0], dtype=np.int64)
+    group[order] = np.cumsum(starts) - 1
+    return group, order[starts].astype(np.int64)
+
+
+def _merge_rows(
+    vertices: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Merge bitwise-equal vertices: (unique vertices (u, 3), new index per old vertex (n,))."""
+    group, first = _group_rows(vertices)
+    return vertices[first], group
+
+
+def _remove_duplicates(faces: NDArray[np.int64]) -> tuple[NDArray[np.int64], int, int, bool]:
+    """Drop same-orientation copies and, for a double-sided mesh, one face of each twin pair.
+
+    faces: (m, 3) with no repeated index. Returns the kept faces in input order, the number
+    of duplicates removed, the number of opposite pairs found, and whether the mesh is
+    double-sided (in which case one face of each of those pairs was removed).
+    """
+    rows = np.arange(faces.shape[0])
+    # Rotate each face so that its smallest index comes first: the cyclic order left says the
+    # orientation, and (smallest, lower, higher) says which vertex set it is.
+    start = np.argmin(faces, axis=1)
+    rolled = faces[rows[:, None], (start[:, None] + np.arange(3)) % 3]
+    forward = rolled[:, 1] < rolled[:, 2]
+    low, high = np.minimum(rolled[:, 1], rolled[:, 2]), np.maximum(rolled[:, 1], rolled[:, 2])
+    vertex_set, _ = _group_rows(np.stack([rolled[:, 0], low, high], axis=1))
+    # The first face of each (vertex set, orientation) stays; later copies are duplicates.
+    _, first = _group_rows(np.stack([vertex_set, forward], axis=1))
+    n_duplicates = faces.shape[0] - first.shape[0]
+    orientations = np.bincount(vertex_set[first])
+    paired = orientations[vertex_set[first]] == 2
+    n_pairs = int(paired.sum()) // 2
+    double_sided = 2 * n_pairs > DOUBLE_SIDED_TWIN_FRACTION * first.shape[0]
+    kept = first
+    if double_sided:
+        # Parity ignores orientation, so which face of a pair stays does not matter: the
+        # first in the file.
+        pair_faces = np.sort(first[paired])
+        _, one_each = _group_rows(vertex_set[pair_faces][:, None])
+        kept = np.concatenate([first[~paired], pair_faces[one_each]])
+    return faces[np.sort(kept)], n_duplicates, n_pairs, bool(double_sided)
+
+
+def _edges(
+    faces: NDArray[np.int64],
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+    """The undirected edges of the faces.
+
+    Returns (edge (m, 3): the edge id of each face's sides, uses (e,): faces per edge,
+    ascending (e,): how many of those walk the edge from its lower to its higher vertex).
+    In a closed, consistently wound surface every edge is walked as often in one direction
+    as in the other, touching solids included.
+    """
+    tails = faces.reshape(-1)
+    heads = faces[:, [1, 2, 0]].reshape(-1)
+    pairs = np.stack([np.minimum(tails, heads), np.maximum(tails, heads)], axis=1)
+    edge, first = _group_rows(pairs)
+    uses = np.bincount(edge, minlength=first.shape[0])
+    ascending = np.bincount(edge, weights=tails < heads, minlength=first.shape[0])
+    return edge.reshape(-1, 3), uses, ascending.astype(np.int64)
+
+
+def _compact(
+    vertices: NDArray[np.float64], faces: NDArray[np.int64]
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Drop vertices no face uses and renumber the faces."""
+    used, renumbered = np.unique(faces, return_inverse=True)
+    return vertices[used], renumbered.reshape(faces.shape).astype(np.int64)
+
+
+def _count_bodies(n_vertices: int, faces: NDArray[np.int64]) -> int:
+    """Connected components over shared vertices (every vertex is used after _compact)."""
+    tails = faces[:, :2].reshape(-1)
+    heads = faces[:, 1:].reshape(-1)
+    graph = coo_matrix((np.ones(tails.shape[0]), (tails, heads)), shape=(n_vertices, n_vertices))
+    n_components, _ = connected_components(graph, directed=False)
+    return int(n_components)

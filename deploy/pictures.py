@@ -1,0 +1,112 @@
+"""Pictures of cells: an isometric render of the occupied voxels, drawn with Pillow.
+
+Only faces that touch an empty neighbour are drawn, far to near (painter's order), seen from
+(+x, -y, +z), so a 10,000-cell house renders in well under a second. Colour follows the layer
+height; the three visible face directions get three shades so edges read without outlines.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Final
+
+import numpy as np
+from numpy.typing import NDArray
+from PIL import Image, ImageDraw, ImageFont
+
+VIEW_DIR: Final = np.array([1.0, -1.0, 1.0]) / np.sqrt(3.0)
+"""Direction towards the viewer: visible faces are +x, -y and +z."""
+SCREEN_RIGHT: Final = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
+SCREEN_UP: Final = np.cross(VIEW_DIR, SCREEN_RIGHT)
+MIN_OUTLINE_PX: Final[float] = 6.0
+"""Below this many pixels per cell, edges are left out: they would only darken the picture."""
+
+# a perceptual ramp (viridis stops) for layer height
+_RAMP: Final = np.array(
+    [[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], dtype=np.float64
+)
+_SHADE: Final = {"z": 1.0, "x": 0.78, "y": 0.62}
+
+# unit-square corners of each visible face, as offsets from the cell's min corner
+_FACES: Final[dict[str, tuple[NDArray[np.int64], NDArray[np.float64]]]] = {
+    "z": (np.array([0, 0, 1]), np.array([[0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float)),
+    "x": (np.array([1, 0, 0]), np.array([[1, 0, 0], [1, 1, 0], [1, 1, 1], [1, 0, 1]], float)),
+    "y": (np.array([0, -1, 0]), np.array([[0, 0, 0], [1, 0, 0], [1, 0, 1], [0, 0, 1]], float)),
+}
+
+
+def _ramp(t: NDArray[np.float64]) -> NDArray[np.float64]:
+    pos = np.clip(t, 0.0, 1.0) * (len(_RAMP) - 1)
+    lo = np.floor(pos).astype(int).clip(0, len(_RAMP) - 2)
+    frac = (pos - lo)[:, None]
+    colours: NDArray[np.float64] = _RAMP[lo] * (1 - frac) + _RAMP[lo + 1] * frac
+    return colours
+
+
+def render_cells(
+    cells: NDArray[np.integer],
+    title: str = "",
+    size_px: tuple[int, int] = (960, 720),
+    highlight: NDArray[np.integer] | None = None,
+) -> Image.Image:
+    """An isometric picture of the cells.
+
+    cells: (n, 3) integer cell indices. highlight: optional (m, 3) cells drawn in red (for
+    later verdict pictures). Returns an RGB image.
+    """
+    image = Image.new("RGB", size_px, (250, 250, 247))
+    draw = ImageDraw.Draw(image)
+    font = ImageFont.load_default(size=18)
+    cells = np.asarray(cells, dtype=np.int64).reshape(-1, 3)
+    if title:
+        draw.text((16, 12), title, fill=(30, 30, 30), font=font)
+    if cells.shape[0] == 0:
+        draw.text((16, 40), "no occupied cells", fill=(160, 30, 30), font=font)
+        return image
+    occupied = {tuple(c) for c in cells.tolist()}
+    marked = (
+        {tuple(c) for c in np.asarray(highlight).reshape(-1, 3).tolist()}
+        if highlight is not None
+        else set()
+    )
+    z_max = max(1, int(cells[:, 2].max()))
+    quads: list[tuple[float, NDArray[np.float64], tuple[int, int, int]]] = []
+    base = _ramp(cells[:, 2] / z_max)
+    for axis, (normal, corners) in _FACES.items():
+        neighbour = cells + normal
+        exposed = np.array([tuple(n) not in occupied for n in neighbour.tolist()], dtype=bool)
+        for idx in np.flatnonzero(exposed):
+            cell = cells[idx]
+            colour = (255.0, 70.0, 70.0) if tuple(cell.tolist()) in marked else base[idx]
+            rgb = tuple(int(v * _SHADE[axis]) for v in colour)
+            pts = cell + corners
+            depth = float((cell + 0.5) @ VIEW_DIR) + 0.01 * float(normal @ VIEW_DIR)
+            quads.append((depth, pts, (rgb[0], rgb[1], rgb[2])))
+    all_pts = np.concatenate([q[1] for q in quads])
+    sx, sy = all_pts @ SCREEN_RIGHT, all_pts @ SCREEN_UP
+    margin, top = 24, 44
+    scale = min(
+        (size_px[0] - 2 * margin) / max(np.ptp(sx), 1e-9),
+        (size_px[1] - top - margin) / max(np.ptp(sy), 1e-9),
+    )
+    x0 = margin + ((size_px[0] - 2 * margin) - np.ptp(sx) * scale) / 2 - sx.min() * scale
+    y0 = (
+        size_px[1]
+        - margin
+        - ((size_px[1] - top - margin) - np.ptp(sy) * scale) / 2
+        + sy.min() * scale
+    )
+    outline = scale >= MIN_OUTLINE_PX  # cell edges only where a cell is big enough to show them
+    for _depth, pts, rgb in sorted(quads, key=lambda q: q[0]):
+        u = x0 + (pts @ SCREEN_RIGHT) * scale
+        v = y0 - (pts @ SCREEN_UP) * scale
+        edge = tuple(int(c * 0.8) for c in rgb) if outline else None
+        draw.polygon(list(zip(u.tolist(), v.tolist(), strict=True)), fill=rgb, outline=edge)
+    return image
+
+
+def save_cells_picture(path: Path, cells: NDArray[np.integer], title: str = "") -> Path:
+    """Render the cells and write a PNG; returns the path."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    render_cells(cells, title).save(path, format="PNG", optimize=True)
+    return path

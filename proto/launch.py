@@ -1,0 +1,47 @@
+"""Command-line settings every service process shares: site, bus endpoints, metrics port.
+
+Services call ``add_service_arguments`` in their ``__main__`` and ``bus_from_args`` to turn the
+parsed flags into a ``BusConfig``; the launcher passes the same flags to every process.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from proto.bus import DEFAULT_ROUTER_ENDPOINT, BusConfig
+from proto.observe import DEFAULT_METRICS_HOST
+
+
+def add_service_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--site", default="local", help="site name (a key chunk)")
+    parser.add_argument(
+        "--mode", default="client", choices=["client", "peer"], help="Zenoh session mode"
+    )
+    parser.add_argument(
+        "--connect",
+        action="append",
+        default=None,
+        help=f"router endpoint to connect to (repeatable; default {DEFAULT_ROUTER_ENDPOINT})",
+    )
+    parser.add_argument(
+        "--listen", action="append", default=[], help="endpoint to listen on (peer mode)"
+    )
+    parser.add_argument(
+        "--metrics-port", type=int, default=0, help="Prometheus port (0: any free port; -1: off)"
+    )
+    parser.add_argument(
+        "--metrics-host", default=DEFAULT_METRICS_HOST, help="address /metrics binds to"
+    )
+
+
+def bus_from_args(args: argparse.Namespace) -> BusConfig:
+    return BusConfig(
+        mode=args.mode,
+        connect=tuple(args.connect or [DEFAULT_ROUTER_ENDPOINT]),
+        listen=tuple(args.listen),
+    )
+
+
+def metrics_port_from_args(args: argparse.Namespace) -> int | None:
+    port: int = args.metrics_port
+    return None if port < 0 else port

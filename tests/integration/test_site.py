@@ -1,0 +1,176 @@
+"""The site as real processes on loopback: launcher, voxeliser, metrics, bad input, clean stop."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+import urllib.request
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import zenoh
+from prometheus_client.parser import text_string_to_metric_families
+
+from deploy.cli import main as cli_main
+from deploy.site import Site
+from proto import codec, keys
+from proto.client import Client, connect
+from proto.errors import RemoteError
+from proto.messages import Empty, ErrorReply
+from proto.procedures import info
+from proto.voxeliser import STRUCTURES, VOXELISE, VoxeliseReply, VoxeliseRequest
+from tests.support import REPO_ROOT, free_port
+
+pytestmark = pytest.mark.integration
+
+SITE = "it"
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Site]:
+    logs = tmp_path_factory.mktemp("logs")
+    with Site(name=SITE, listen=(f"tcp/127.0.0.1:{free_port()}",), log_dir=logs) as running:
+        yield running
+    for log in logs.iterdir():
+        for line in log.read_text().splitlines():
+            json.loads(line)  # every log line is one JSON event
+
+
+@pytest.fixture
+def client(site: Site) -> Iterator[Client]:
+    with connect(site=SITE, endpoint=site.endpoint, timeout_s=60) as c:
+        yield c
+
+
+def _metric(port: int, name: str, labels: dict[str, str]) -> float:
+    body = urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=5).read().decode()
+    for family in text_string_to_metric_families(body):
+        for sample in family.samples:
+            if sample.name == name and all(sample.labels.get(k) == v for k, v in labels.items()):
+                return float(sample.value)
+    return 0.0
+
+
+def test_voxelise_over_the_bus_and_counted_in_metrics(client: Client, shared_dir: Path) -> None:
+    reply = client.call(VOXELISE, VoxeliseRequest(structure="simple-bench"))
+    table = {s.name: s.voxels_table for s in client.call(STRUCTURES, Empty()).structures}
+    assert abs(reply.n_cells - table["simple-bench"]) <= 0.1 * table["simple-bench"]
+    stairs = (shared_dir / "meshes" / "gz_nist_stairs.stl").read_bytes()
+    mesh_reply = client.call(VOXELISE, VoxeliseRequest(mesh=stairs, file_type="stl", scale=2.6))
+    assert mesh_reply.n_cells == mesh_reply.grid.cells.shape[0] > 1000
+    about = client.call(info("voxeliser"), Empty())
+    assert about.metrics_port is not None
+    ok = {"service": "voxeliser", "procedure": "voxelise", "outcome": "ok"}
+    assert _metric(about.metrics_port, "lt_rpc_requests_total", ok) >= 2
+    assert _metric(about.metrics_port, "lt_voxeliser_triangles_total", {}) >= 60
+
+
+def test_malformed_mesh_gets_structured_error_and_service_stays_up(client: Client) -> None:
+    with pytest.raises(RemoteError) as bad:
+        client.call(VOXELISE, VoxeliseRequest(mesh=b"solid nonsense\x00\x01", file_type="stl"))
+    assert bad.value.error.code == "bad_mesh"
+    assert bad.value.error.service == "voxeliser"
+    with pytest.raises(RemoteError) as unknown:
+        client.call(VOXELISE, VoxeliseRequest(structure="no-such-thing"))
+    assert unknown.value.error.code == "unknown_structure"
+    key = keys.rpc(SITE, "voxeliser", "voxelise")
+    replies = list(client.session.get(key, payload=b"\xc1\xc1", timeout=10))
+    assert replies and replies[0].err is not None
+    assert codec.decode(replies[0].err.payload.to_bytes(), ErrorReply).code == "bad_request"
+    assert client.call(VOXELISE, VoxeliseRequest(structure="cantilever-half")).n_cells > 0
+
+
+def test_json_query_from_another_tool(client: Client) -> None:
+    key = keys.rpc(SITE, "voxeliser", "voxelise")
+    replies = list(
+        client.session.get(
+            key,
+            payload=b'{"structure": "simple-bench"}',
+            encoding=zenoh.Encoding("application/json"),
+            timeout=30,
+        )
+    )
+    assert replies and replies[0].ok is not None
+    body = json.loads(replies[0].ok.payload.to_bytes())
+    assert (
+        body["n_cells"]
+        == VoxeliseReply.model_validate_json(replies[0].ok.payload.to_bytes()).grid.cells.shape[0]
+    )
+
+
+def test_cli_status_and_voxelise(
+    site: Site, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    common = ["--site", SITE, "--connect", site.endpoint, "--json"]
+    assert cli_main(["status", *common]) == 0
+    status = json.loads(capsys.readouterr().out)
+    assert {s["service"] for s in status["services"]} == set(status["expected"]) >= {"voxeliser"}
+    assert cli_main(["voxelise", "simple-bench", *common, "--out", str(tmp_path)]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["n_cells"] == len(result["cells"]) > 0
+    assert set(result) >= {"n_cells", "origin_m", "shape"}
+    assert Path(result["files"]["picture"]).stat().st_size > 1000
+    assert cli_main(["voxelise", "missing.stl", *common]) == 1
+    assert "no such file" in capsys.readouterr().err
+
+
+def test_up_detach_then_down_leaves_nothing_behind(tmp_path: Path) -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    cli = [sys.executable, "-m", "deploy.cli"]
+    up = subprocess.run(
+        [
+            *cli,
+            "up",
+            "--detach",
+            "--site",
+            "detached",
+            "--listen",
+            endpoint,
+            "--logs",
+            str(tmp_path),
+            "--json",
+        ],
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert up.returncode == 0, up.stderr
+    pids = _service_pids(endpoint)
+    assert pids
+    down = subprocess.run(
+        [*cli, "down", "--site", "detached", "--connect", endpoint],
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert down.returncode == 0, down.stderr
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and any(_alive(p) for p in pids):
+        time.sleep(0.2)
+    assert not any(_alive(p) for p in pids), "a service outlived `latticetwin down`"
+    status = subprocess.run(
+        [*cli, "status", "--site", "detached", "--connect", endpoint],
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert status.returncode == 1 and "error" in status.stderr
+
+
+def _service_pids(endpoint: str) -> list[int]:
+    with connect(site="detached", endpoint=endpoint, timeout_s=10) as client:
+        return [client.call(info("voxeliser"), Empty()).pid]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split()[2] != "Z"
+    except FileNotFoundError:
+        return False

@@ -1,0 +1,166 @@
+"""Every message type round-trips through msgpack and JSON, and bad payloads are refused."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import proto.site
+import proto.voxeliser
+from proto import codec
+from proto.errors import DecodeError
+from proto.messages import (
+    BlockPlacement,
+    Empty,
+    ErrorReply,
+    JobStatus,
+    Message,
+    Progress,
+    ServiceInfo,
+    Structure,
+    VoxelGrid,
+)
+from proto.site import LiveService, SiteStatus
+from proto.voxeliser import (
+    StructureInfo,
+    StructureList,
+    StructureMeshReply,
+    StructureMeshRequest,
+    VoxeliseReply,
+    VoxeliseRequest,
+)
+
+GRID = VoxelGrid(
+    origin_m=(0.1, -0.2, 0.0),
+    pitch_m=0.075,
+    shape=(4, 3, 2),
+    cells=np.array([[0, 0, 0], [3, 2, 1]], dtype=np.int32),
+)
+
+EXAMPLES: dict[type[Message], Message] = {
+    Empty: Empty(),
+    ErrorReply: ErrorReply(code="bad_mesh", message="no faces", field="mesh", service="voxeliser"),
+    ServiceInfo: ServiceInfo(
+        service="voxeliser",
+        instance="h-1",
+        pid=7,
+        version="0.1.0",
+        procedures=["info"],
+        metrics_port=None,
+        started_unix_s=1.5,
+    ),
+    JobStatus: JobStatus(
+        job_id="j1",
+        service="planner",
+        state="running",
+        fraction_done=0.25,
+        created_unix_s=1.0,
+        updated_unix_s=2.0,
+    ),
+    Progress: Progress(job_id="j1", stage="train", fraction_done=1.0, message="done"),
+    VoxelGrid: GRID,
+    BlockPlacement: BlockPlacement(block="2x4x2-o2-y", yaw_quarter_turns=3, anchor=(1, 2, 0)),
+    Structure: Structure(
+        name="s",
+        grid=GRID,
+        blocks=[BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(0, 0, 0))],
+    ),
+    VoxeliseRequest: VoxeliseRequest(mesh=b"\x00\x01\xff", file_type="stl", unit="mm", scale=2.0),
+    VoxeliseReply: VoxeliseReply(
+        source="mesh",
+        grid=GRID,
+        n_cells=2,
+        n_triangles=12,
+        n_bodies=1,
+        per_axis_counts=(2, 2, 3),
+        disagreement_fraction=0.1,
+        warnings=["w"],
+        load_s=0.01,
+        voxelise_s=0.002,
+    ),
+    StructureInfo: StructureInfo(
+        name="simple-bench", title="Simple bench", voxels_table=192, role="r", description="d"
+    ),
+    StructureList: StructureList(structures=[]),
+    StructureMeshRequest: StructureMeshRequest(name="arche", file_type="obj"),
+    StructureMeshReply: StructureMeshReply(
+        name="arche", file_type="stl", mesh=b"\x00" * 84, n_triangles=0
+    ),
+    LiveService: LiveService(service="voxeliser", instance="h-1"),
+    SiteStatus: SiteStatus(
+        site="local",
+        router=["tcp/127.0.0.1:7447"],
+        services=[LiveService(service="voxeliser", instance="h-1")],
+        expected=["voxeliser"],
+    ),
+}
+
+
+def _all_message_types() -> set[type[Message]]:
+    found: set[type[Message]] = set()
+    todo = list(Message.__subclasses__())
+    while todo:
+        cls = todo.pop()
+        found.add(cls)
+        todo.extend(cls.__subclasses__())
+    return {c for c in found if c.__module__.startswith("proto.")}
+
+
+def test_every_message_type_has_an_example() -> None:
+    assert proto.site and proto.voxeliser  # imported so their types are registered
+    assert _all_message_types() <= set(EXAMPLES), "add an example for each new message type"
+
+
+@pytest.mark.parametrize("fmt", [codec.MSGPACK, codec.JSON])
+@pytest.mark.parametrize(
+    "cls", sorted(EXAMPLES, key=lambda c: c.__name__), ids=lambda c: c.__name__
+)
+def test_round_trip(cls: type[Message], fmt: codec.WireFormat) -> None:
+    message = EXAMPLES[cls]
+    data = codec.encode(message, fmt)
+    back = codec.decode(data, cls, fmt)
+    assert back == message
+    assert back.schema_version == 1
+    assert codec.encode(back, fmt) == data
+
+
+def test_arrays_keep_dtype_and_shape() -> None:
+    back = codec.decode(codec.encode(GRID), VoxelGrid)
+    assert back.cells.dtype == np.int32
+    assert back.cells.shape == (2, 3)
+
+
+@pytest.mark.parametrize(
+    ("payload", "field"),
+    [
+        ({"schema_version": 2}, "schema_version"),
+        ({"structure": "a", "mesh": b"x", "file_type": "stl"}, None),
+        ({"structure": "a", "colour": "red"}, "colour"),
+        ({"mesh": b"x"}, None),
+        ({"structure": "a", "scale": -1.0}, "scale"),
+    ],
+)
+def test_bad_requests_are_refused_with_the_field(
+    payload: dict[str, object], field: str | None
+) -> None:
+    import msgpack
+
+    with pytest.raises(DecodeError) as exc:
+        codec.decode(msgpack.packb(payload), VoxeliseRequest)
+    if field:
+        assert exc.value.error.field == field
+    if field == "schema_version":
+        assert exc.value.error.code == "schema_version"
+
+
+def test_corrupt_arrays_are_refused() -> None:
+    raw = GRID.model_dump(mode="python")
+    raw["cells"]["data"] = raw["cells"]["data"][:-1]
+    import msgpack
+
+    with pytest.raises(DecodeError):
+        codec.decode(msgpack.packb(raw), VoxelGrid)
+    with pytest.raises(DecodeError):
+        codec.decode(b"\xc1", VoxelGrid)
+    with pytest.raises(DecodeError):
+        codec.decode(b"[1, 2]", VoxelGrid, codec.JSON)
