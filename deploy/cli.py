@@ -72,15 +72,17 @@ def cmd_up(args: argparse.Namespace) -> None:
         ]
         if args.logs:
             argv += ["--logs", str(args.logs)]
+        # the detached site must not hold our stdout/stderr open: its own output goes to its log
+        log: Any = subprocess.DEVNULL
+        if args.logs:
+            args.logs.mkdir(parents=True, exist_ok=True)
+            log = (args.logs / "site.log").open("ab")
         proc = subprocess.Popen(
-            argv, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, start_new_session=True
+            argv, stdin=subprocess.DEVNULL, stdout=log, stderr=log, start_new_session=True
         )
         status = _wait_for_site(args.site, args.listen, proc)
-        _emit(
-            args,
-            codec.to_jsonable(status),
-            f"site {args.site} up on {args.listen} (pid {proc.pid})",
-        )
+        result = {"pid": proc.pid, "status": codec.to_jsonable(status)}
+        _emit(args, result, f"site {args.site} up on {args.listen} (pid {proc.pid})")
         return
     site = Site(name=args.site, listen=(args.listen,), log_dir=args.logs)
     bar = tqdm(total=len(site.expected), desc="starting services", unit="svc", file=sys.stderr)

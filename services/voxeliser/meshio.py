@@ -22,8 +22,6 @@ from typing import Any, Final
 import numpy as np
 import trimesh
 from numpy.typing import NDArray
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from services.voxeliser.errors import MeshFormatError, ScaleError, VoxeliserError
 from services.voxeliser.mesh import TriangleMesh
@@ -33,10 +31,6 @@ SUPPORTED_FILE_TYPES: Final[frozenset[str]] = frozenset({"stl", "obj", "ply", "o
 
 UNIT_TO_M: Final[dict[str, float]] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
 """Length of one file unit in metres. STL carries no unit, so the caller has to say."""
-
-DOUBLE_SIDED_TWIN_FRACTION: Final[float] = 0.5
-"""A mesh in which more than this share of faces has an opposite-orientation twin is treated
-as double-sided (every surface drawn from both sides) rather than as solids that touch."""
 
 _GLTF_Y_UP_TO_Z_UP: Final[NDArray[np.float64]] = np.array(
     [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]
@@ -221,7 +215,8 @@ class PrepareReport:
         faces shared by touching solids, which cancel correctly under parity.
     loose_removed: faces that share no edge with any other face (triangle soup); alone they
         bound no volume, and under parity each would flip every cell behind it.
-    double_sided: more than DOUBLE_SIDED_TWIN_FRACTION of the faces had an opposite twin.
+    double_sided: the opposite pairs were judged a surface drawn from both sides, not faces
+        shared by touching solids (see _remove_duplicates for the test).
     bodies: connected components of the cleaned mesh over shared vertices.
     open_edges: edges of the cleaned mesh used by exactly one face (holes in the surface).
     misoriented_edges: edges used by two or more faces but not equally often in each
@@ -261,14 +256,13 @@ def prepare(mesh: TriangleMesh) -> PreparedMesh:
 
     Merges exactly coincident vertices, drops degenerate faces, removes same-orientation
     duplicate faces (under parity two copies cancel each other), keeps one face of each
-    opposite-orientation pair when most faces have such a twin (a double-sided mesh would
-    otherwise enclose nothing; isolated pairs are touching solids and stay), and drops loose
-    faces that share no edge with another. Raises MeshFormatError when the mesh is malformed
-    or every face is degenerate.
+    opposite-orientation pair when the pairs are a double-sided surface (which would
+    otherwise enclose nothing) but both when they are faces shared by touching solids, and
+    drops loose faces that share no edge with another. Raises MeshFormatError when the mesh
+    is malformed or every face is degenerate.
     """
     validate_mesh(mesh)
-    # Adding 0.0 turns -0.0 into 0.0, so that the exact merge cannot split a vertex on a sign.
-    vertices, merged = _merge_rows(mesh.vertices_m + 0.0)
+    vertices, merged = _merge_rows(mesh.vertices_m)
     faces = merged[mesh.faces]
 
     corners = vertices[faces]
@@ -351,17 +345,28 @@ def _group_rows(rows: NDArray[Any]) -> tuple[NDArray[np.int64], NDArray[np.int64
 def _merge_rows(
     vertices: NDArray[np.float64],
 ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-    """Merge bitwise-equal vertices: (unique vertices (u, 3), new index per old vertex (n,))."""
+    """Merge equal vertices: (unique vertices (u, 3), new index per old vertex (n,)).
+
+    Equality is exact (0.0 and -0.0 count as equal): no tolerance, so nothing moves.
+    """
     group, first = _group_rows(vertices)
     return vertices[first], group
 
 
 def _remove_duplicates(faces: NDArray[np.int64]) -> tuple[NDArray[np.int64], int, int, bool]:
-    """Drop same-orientation copies and, for a double-sided mesh, one face of each twin pair.
+    """Drop same-orientation copies, then decide what opposite-orientation twins are.
 
     faces: (m, 3) with no repeated index. Returns the kept faces in input order, the number
-    of duplicates removed, the number of opposite pairs found, and whether the mesh is
-    double-sided (in which case one face of each of those pairs was removed).
+    of duplicates removed, the number of opposite pairs found, and whether the mesh was
+    judged double-sided (in which case the second face of each pair was removed).
+
+    Parity is well defined only on a surface that uses every edge an even number of times.
+    Touching solids satisfy that with both faces of each shared pair kept (they cancel), and
+    keeping one face would leave a loose sheet whose rim edges are odd; a double-sided
+    surface satisfies it with one face of each pair, and with both it encloses nothing. So
+    the mesh is double-sided when halving the pairs leaves no more odd edges than keeping
+    them. (A share-of-twins threshold cannot tell the two apart: a mesh exported as one
+    closed cube per voxel has more than 90 % of its faces twinned.)
     """
     rows = np.arange(faces.shape[0])
     # Rotate each face so that its smallest index comes first: the cyclic order left says the
@@ -373,19 +378,27 @@ def _remove_duplicates(faces: NDArray[np.int64]) -> tuple[NDArray[np.int64], int
     vertex_set, _ = _group_rows(np.stack([rolled[:, 0], low, high], axis=1))
     # The first face of each (vertex set, orientation) stays; later copies are duplicates.
     _, first = _group_rows(np.stack([vertex_set, forward], axis=1))
-    n_duplicates = faces.shape[0] - first.shape[0]
-    orientations = np.bincount(vertex_set[first])
-    paired = orientations[vertex_set[first]] == 2
+    first = np.sort(first)
+    faces, vertex_set = faces[first], vertex_set[first]
+    n_duplicates = rows.shape[0] - first.shape[0]
+    paired = np.bincount(vertex_set)[vertex_set] == 2
     n_pairs = int(paired.sum()) // 2
-    double_sided = 2 * n_pairs > DOUBLE_SIDED_TWIN_FRACTION * first.shape[0]
-    kept = first
-    if double_sided:
-        # Parity ignores orientation, so which face of a pair stays does not matter: the
-        # first in the file.
-        pair_faces = np.sort(first[paired])
-        _, one_each = _group_rows(vertex_set[pair_faces][:, None])
-        kept = np.concatenate([first[~paired], pair_faces[one_each]])
-    return faces[np.sort(kept)], n_duplicates, n_pairs, bool(double_sided)
+    if n_pairs == 0:
+        return faces, n_duplicates, 0, False
+    # Which face of a pair stays does not matter to parity: the first in the file.
+    second = paired.copy()
+    second[_group_rows(vertex_set[:, None])[1]] = False
+    edge, _, _ = _edges(faces)
+    odd_kept = _odd_edges(edge[~paired])
+    odd_halved = _odd_edges(edge[~second])
+    if odd_halved <= odd_kept:
+        return faces[~second], n_duplicates, n_pairs, True
+    return faces, n_duplicates, n_pairs, False
+
+
+def _odd_edges(edge: NDArray[np.int64]) -> int:
+    """Number of edges used an odd number of times by faces whose edge ids are given (k, 3)."""
+    return int(np.count_nonzero(np.bincount(edge.reshape(-1)) & 1))
 
 
 def _edges(
@@ -416,9 +429,26 @@ def _compact(
 
 
 def _count_bodies(n_vertices: int, faces: NDArray[np.int64]) -> int:
-    """Connected components over shared vertices (every vertex is used after _compact)."""
-    tails = faces[:, :2].reshape(-1)
-    heads = faces[:, 1:].reshape(-1)
-    graph = coo_matrix((np.ones(tails.shape[0]), (tails, heads)), shape=(n_vertices, n_vertices))
-    n_components, _ = connected_components(graph, directed=False)
-    return int(n_components)
+    """Connected components over shared vertices (every vertex is used after _compact).
+
+    Numpy only (scipy is not a runtime dependency): hook each edge's two roots to the smaller,
+    flatten by pointer jumping, repeat until no edge joins two roots. Labels only decrease,
+    so it ends; for meshes it takes a handful of rounds.
+    """
+    tails = faces.reshape(-1)
+    heads = faces[:, [1, 2, 0]].reshape(-1)
+    label = np.arange(n_vertices, dtype=np.int64)
+    while True:
+        root_tail, root_head = label[tails], label[heads]
+        joined = root_tail != root_head
+        if not joined.any():
+            return int(np.count_nonzero(label == np.arange(n_vertices)))
+        root_tail, root_head = root_tail[joined], root_head[joined]
+        low = np.minimum(root_tail, root_head)
+        np.minimum.at(label, root_tail, low)
+        np.minimum.at(label, root_head, low)
+        while True:
+            jumped = label[label]
+            if np.array_equal(jumped, label):
+                break
+            label = jumped

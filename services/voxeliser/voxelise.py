@@ -15,6 +15,7 @@ an edge or vertex is decided by the top-left rule, which equals moving the sampl
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Final
@@ -24,8 +25,8 @@ from numpy.typing import NDArray
 
 from proto.lattice import PITCH_M
 from services.voxeliser.errors import GridTooLargeError, MeshFormatError, ScaleError
-from services.voxeliser.meshio import PreparedMesh
 from services.voxeliser.mesh import TriangleMesh
+from services.voxeliser.meshio import PreparedMesh
 
 MAX_GRID_CELLS: Final[int] = 4_000_000
 """Cap on nx * ny * nz. Table D.3's structures need at most ~10^4 occupied cells and the
@@ -50,8 +51,8 @@ class VoxelResult:
     """Occupied cells of a voxelised mesh.
 
     cells: (n, 3) int32 cell indices (i, j, k), sorted lexicographically.
-    origin_m: (3,) float64, world position in metres of the minimum corner of cell (0, 0, 0),
-        which is the mesh's bounding-box minimum; cell centres are origin_m + (index + 0.5) * pitch_m.
+    origin_m: (3,) float64, metres: the minimum corner of cell (0, 0, 0), which is the mesh's
+        bounding-box minimum; cell centres lie at origin_m + (index + 0.5) * pitch_m.
     shape: (nx, ny, nz), the grid over the bounding box.
     pitch_m: the cell edge length in metres.
     per_axis_counts: (x, y, z) number of cells each single axis calls inside.
@@ -94,7 +95,7 @@ def plan_grid(
     # a mesh whose faces prepare removed as loose still spans its remaining vertices.
     used = mesh.vertices_m[mesh.faces.reshape(-1)] if mesh.n_triangles else mesh.vertices_m
     if used.shape[0] == 0:
-        raise MeshFormatError("the mesh has no triangles", field="mesh")
+        raise MeshFormatError("the mesh has no vertices", field="mesh")
     low, high = used.min(axis=0), used.max(axis=0)
     counts = np.maximum(1, np.ceil((high - low) / pitch_m - _GRID_SLACK))
     shape = (int(counts[0]), int(counts[1]), int(counts[2]))
@@ -162,16 +163,7 @@ def voxelise_prepared(
     The service's pipeline is ``voxelise_prepared(prepare(load_mesh(...)))``.
     """
     result = voxelise(prepared.mesh, pitch_m, max_cells)
-    return VoxelResult(
-        cells=result.cells,
-        origin_m=result.origin_m,
-        shape=result.shape,
-        pitch_m=result.pitch_m,
-        per_axis_counts=result.per_axis_counts,
-        disagreement_fraction=result.disagreement_fraction,
-        warnings=prepared.report.warnings + result.warnings,
-        occupancy=result.occupancy,
-    )
+    return dataclasses.replace(result, warnings=prepared.report.warnings + result.warnings)
 
 
 def _axis_parity(
@@ -279,4 +271,3 @@ def _edge_parameters(
             floats[12 + k] = sign * (pw[:, k] - pw[:, 0]) / area2
     floats[12] = pw[:, 0]
     return floats, flags
-

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
 import sys
 import time
@@ -139,20 +141,24 @@ def test_up_detach_then_down_leaves_nothing_behind(tmp_path: Path) -> None:
         timeout=120,
     )
     assert up.returncode == 0, up.stderr
-    pids = _service_pids(endpoint)
-    assert pids
-    down = subprocess.run(
-        [*cli, "down", "--site", "detached", "--connect", endpoint],
-        cwd=REPO_ROOT,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert down.returncode == 0, down.stderr
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and any(_alive(p) for p in pids):
-        time.sleep(0.2)
-    assert not any(_alive(p) for p in pids), "a service outlived `latticetwin down`"
+    launcher = json.loads(up.stdout)["pid"]
+    try:
+        pids = [launcher, *_service_pids(endpoint)]
+        down = subprocess.run(
+            [*cli, "down", "--site", "detached", "--connect", endpoint],
+            cwd=REPO_ROOT,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert down.returncode == 0, down.stderr
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and any(_alive(p) for p in pids):
+            time.sleep(0.2)
+        assert not any(_alive(p) for p in pids), "a process outlived `latticetwin down`"
+    finally:
+        if _alive(launcher):
+            os.killpg(launcher, signal.SIGKILL)
     status = subprocess.run(
         [*cli, "status", "--site", "detached", "--connect", endpoint],
         cwd=REPO_ROOT,
@@ -160,7 +166,9 @@ def test_up_detach_then_down_leaves_nothing_behind(tmp_path: Path) -> None:
         text=True,
         timeout=60,
     )
-    assert status.returncode == 1 and "error" in status.stderr
+    assert status.returncode == 1
+    assert status.stderr.startswith("latticetwin: error:")
+    assert len(status.stderr.strip().splitlines()) == 1
 
 
 def _service_pids(endpoint: str) -> list[int]:
@@ -174,3 +182,16 @@ def _alive(pid: int) -> bool:
             return f.read().split()[2] != "Z"
     except FileNotFoundError:
         return False
+
+
+def test_example_runs_against_the_site(site: Site) -> None:
+    example = REPO_ROOT / "examples" / "01_voxelise_over_bus.py"
+    run = subprocess.run(
+        [sys.executable, str(example), "archway", "--site", SITE, "--connect", site.endpoint],
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert run.returncode == 0, run.stderr
+    assert "archway:" in run.stdout and "stand on the ground" in run.stdout
