@@ -1,1 +1,3 @@
-"""Bridge: the hardware link to the robot (§5.3.2): macros, joints, pause and resume. No process yet."""
+"""Bridge: the hardware link to the robot (§5.3.2): macros, joints, pause and resume. No process
+yet.
+"""

@@ -1,1 +1,3 @@
-"""Fleet: many robots and many structures, climb supports, gated waves, village scenes (§5.1). No process yet."""
+"""Fleet: many robots and many structures, climb supports, gated waves, village scenes (§5.1). No
+process yet.
+"""

@@ -1,1 +1,3 @@
-"""Twin: the MILAbot v2 model, kinematics, locomotion, stance A* and placements (Chapter 4). No process yet."""
+"""Twin: the MILAbot v2 model, kinematics, locomotion, stance A* and placements (Chapter 4). No
+process yet.
+"""

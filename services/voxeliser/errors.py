@@ -1,10 +1,10 @@
 """The voxeliser's exceptions: broken input, never a verdict.
 
-    VoxeliserError            code, message, field: what the service turns into an ErrorReply
-    ├── MeshFormatError       bytes that no loader reads, an unknown file type, an empty mesh
-    ├── ScaleError            a unit or scale that is not a positive finite number
-    ├── GridTooLargeError     the grid over the bounding box exceeds the cell cap
-    └── UnknownStructureError a benchmark structure name that Table D.3 does not list
+VoxeliserError            code, message, field: what the service turns into an ErrorReply
+├── MeshFormatError       bytes that no loader reads, an unknown file type, an empty mesh
+├── ScaleError            a unit or scale that is not a positive finite number
+├── GridTooLargeError     the grid over the bounding box exceeds the cell cap
+└── UnknownStructureError a benchmark structure name that Table D.3 does not list
 """
 
 from __future__ import annotations

@@ -103,4 +103,3 @@ def handle_structure_mesh(request: StructureMeshRequest) -> StructureMeshReply:
         mesh=buffer.getvalue(),
         n_triangles=mesh.n_triangles,
     )
-

@@ -41,9 +41,11 @@ DISAGREEMENT_WARNING_FRACTION: Final[float] = 0.01
 """Axis disagreement above this share of the cells any axis calls inside earns a leak warning.
 A closed mesh gives exactly zero unless a cell centre lies on the surface itself."""
 
-_GRID_SLACK: Final[float] = 1e-9
+_GRID_SLACK: Final[float] = 1e-4
 """Subtracted from extent / pitch before rounding up, so that an extent that is a whole number
-of pitches up to rounding (0.75 m / 0.075 m = 10.000000000000002) gets exactly that many."""
+of pitches up to rounding (0.75 m / 0.075 m = 10.000000000000002, or the float32 coordinates
+of an STL file) gets exactly that many. Safe up to half a cell: a cell whose centre lies past
+the bounding box is empty anyway, so the slack never drops an occupied cell."""
 
 
 @dataclass(frozen=True)

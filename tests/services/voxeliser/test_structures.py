@@ -18,8 +18,10 @@ import trimesh
 from numpy.typing import NDArray
 
 from proto.lattice import PITCH_M
+from proto.voxeliser import StructureMeshRequest
 from services.voxeliser.errors import UnknownStructureError
-from services.voxeliser.meshio import prepare
+from services.voxeliser.handlers import handle_structure_mesh
+from services.voxeliser.meshio import load_mesh, prepare
 from services.voxeliser.structures import (
     STRUCTURES,
     StructureSpec,
@@ -436,3 +438,12 @@ def test_enclosed_bench_seat_is_walled_in_on_three_sides_and_covered() -> None:
     assert occ[:, 0, :].all()  # full back
     assert occ[:, :, nz - 1].all()  # covered
     assert not occ[2 : nx - 2, ny - 1, : nz - 2].any()  # open at the front
+
+
+@pytest.mark.parametrize("name", ["simple-bench", "enclosed-bench", "arche"])
+def test_stl_round_trip_keeps_the_grid(name: str) -> None:
+    direct = voxelise(structure_mesh(name))
+    stl = handle_structure_mesh(StructureMeshRequest(name=name)).mesh
+    reloaded = voxelise(prepare(load_mesh(stl, "stl")).mesh)
+    assert reloaded.shape == direct.shape
+    assert np.array_equal(reloaded.cells, direct.cells)
