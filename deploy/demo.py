@@ -22,6 +22,7 @@ from prometheus_client.parser import text_string_to_metric_families
 from tqdm import tqdm
 
 from deploy.cli import voxelise_summary, write_voxel_outputs
+from deploy.pictures import contact_sheet
 from deploy.site import Site
 from proto.client import connect
 from proto.messages import Empty
@@ -61,7 +62,7 @@ def run_demo(out: Path, progress: bool = True) -> dict[str, Any]:
     site = Site(
         name="demo", listen=(f"tcp/127.0.0.1:{_free_loopback_port()}",), log_dir=out / "logs"
     )
-    steps = tqdm(total=4, desc="demo", unit="step", file=sys.stderr, disable=not progress)
+    steps = tqdm(total=5, desc="demo", unit="step", file=sys.stderr, disable=not progress)
     runs: list[dict[str, Any]] = []
     t_start = time.perf_counter()
     steps.set_postfix_str("starting the site")
@@ -108,16 +109,36 @@ def run_demo(out: Path, progress: bool = True) -> dict[str, Any]:
                     }
                 )
                 steps.update(1)
+            steps.set_postfix_str("voxelising the benchmark suite")
+            suite = [
+                (s, client.call(VOXELISE, VoxeliseRequest(structure=s.name))) for s in structures
+            ]
+            contact_sheet(
+                [
+                    (r.grid.cells, f"{s.name}: {r.n_cells} (table {s.voxels_table})")
+                    for s, r in suite
+                ]
+            ).save(out / "structures.png", format="PNG", optimize=True)
             about = client.call(info("voxeliser"), Empty())
             requests = _scrape_requests(about.metrics_port) if about.metrics_port else 0.0
+            steps.update(1)
         steps.set_postfix_str("stopping the site")
     steps.update(1)
     steps.close()
-    table = {s.name: s.voxels_table for s in structures}
     summary: dict[str, Any] = {
         "site": site.name,
         "runs": runs,
-        "table_d3_voxels": {r["name"]: table[r["name"]] for r in runs if r["name"] in table},
+        "structures": [
+            {
+                "name": s.name,
+                "title": s.title,
+                "voxels_table": s.voxels_table,
+                "voxels": r.n_cells,
+                "error": r.n_cells / s.voxels_table - 1.0,
+                "description": s.description,
+            }
+            for s, r in suite
+        ],
         "voxeliser_requests_counted": requests,
         "seconds": time.perf_counter() - t_start,
         "report": str(out / "report.html"),
@@ -134,6 +155,12 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
         f"<td>{r['n_triangles']}</td><td>{r['voxelise_s'] * 1e3:.1f}</td>"
         f"<td>{r['round_trip_s'] * 1e3:.0f}</td></tr>"
         for r in summary["runs"]
+    )
+    suite_rows = "".join(
+        f"<tr><td>{html.escape(s['title'])}</td><td>{s['voxels_table']}</td>"
+        f"<td>{s['voxels']}</td><td>{s['error']:+.1%}</td>"
+        f"<td>{html.escape(s['description'])}</td></tr>"
+        for s in summary["structures"]
     )
     figures = "".join(
         f"<figure><img src='{html.escape(r['picture'])}' width='640'>"
@@ -154,6 +181,11 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
         "<h2>Voxelise (§2.1.1)</h2><table><tr><th>input</th><th>what</th><th>cells</th>"
         "<th>grid</th><th>triangles</th><th>voxelise ms</th><th>round trip ms</th></tr>"
         f"{rows}</table>{figures}"
+        "<h2>Benchmark structures (Table D.3)</h2>"
+        "<p>Generated meshes, voxelised through the bus, against the table's voxel counts.</p>"
+        "<table><tr><th>structure</th><th>table</th><th>ours</th><th>error</th>"
+        f"<th>shape</th></tr>{suite_rows}</table>"
+        "<img src='structures.png' width='960'>"
     )
 
 

@@ -110,3 +110,17 @@ def save_cells_picture(path: Path, cells: NDArray[np.integer], title: str = "") 
     path.parent.mkdir(parents=True, exist_ok=True)
     render_cells(cells, title).save(path, format="PNG", optimize=True)
     return path
+
+
+def contact_sheet(
+    items: list[tuple[NDArray[np.integer], str]],
+    columns: int = 4,
+    tile_px: tuple[int, int] = (480, 360),
+) -> Image.Image:
+    """Several renders on one page, ``columns`` across, each titled."""
+    rows = max(1, -(-len(items) // columns))
+    sheet = Image.new("RGB", (tile_px[0] * columns, tile_px[1] * rows), (255, 255, 255))
+    for i, (cells, title) in enumerate(items):
+        tile = render_cells(cells, title, size_px=tile_px)
+        sheet.paste(tile, ((i % columns) * tile_px[0], (i // columns) * tile_px[1]))
+    return sheet
