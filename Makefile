@@ -30,6 +30,7 @@ check: lint types test
 
 bench: $(STAMP)
 	$(BIN)/python bench/voxelise.py
+	$(BIN)/python bench/bus.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache

@@ -165,12 +165,13 @@ class ServiceRuntime:
         log = logger()
         self._install_signals()
         http = None
-        if self.metrics_port is not None:
-            http = serve_metrics(self.metrics.registry, self.metrics_port, self.metrics_host)
-            self._bound_metrics_port = int(http.server_port)
         pool = ThreadPoolExecutor(max_workers=self.threads, thread_name_prefix=self.service)
-        session = open_session(self.bus)
+        session: zenoh.Session | None = None
         try:
+            if self.metrics_port is not None:
+                http = serve_metrics(self.metrics.registry, self.metrics_port, self.metrics_host)
+                self._bound_metrics_port = int(http.server_port)
+            session = open_session(self.bus)
             queryables = [
                 session.declare_queryable(
                     keys.rpc(self.site, self.service, name),
@@ -201,7 +202,8 @@ class ServiceRuntime:
             pool.shutdown(wait=True, cancel_futures=False)
         finally:
             pool.shutdown(wait=False, cancel_futures=True)
-            session.close()
+            if session is not None:
+                session.close()
             if http is not None:
                 http.shutdown()
                 http.server_close()

@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import argparse
 
-from proto.bus import DEFAULT_ROUTER_ENDPOINT, BusConfig
-from proto.observe import DEFAULT_METRICS_HOST
+import zenoh
+
+from proto.bus import DEFAULT_ROUTER_ENDPOINT, BusConfig, ServiceRuntime
+from proto.observe import DEFAULT_METRICS_HOST, logger
 
 
 def add_service_arguments(parser: argparse.ArgumentParser) -> None:
@@ -45,3 +47,14 @@ def bus_from_args(args: argparse.Namespace) -> BusConfig:
 def metrics_port_from_args(args: argparse.Namespace) -> int | None:
     port: int = args.metrics_port
     return None if port < 0 else port
+
+
+def run_or_exit(runtime: ServiceRuntime) -> int:
+    """Run a service; a router that cannot be reached or a port in use is one log line and
+    exit code 1, not a traceback."""
+    try:
+        runtime.run()
+    except (zenoh.ZError, OSError) as exc:
+        logger().error("service_failed", reason=f"{type(exc).__name__}: {exc}")
+        return 1
+    return 0

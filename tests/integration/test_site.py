@@ -17,7 +17,7 @@ import zenoh
 from prometheus_client.parser import text_string_to_metric_families
 
 from deploy.cli import main as cli_main
-from deploy.site import Site
+from deploy.site import Site, SiteError
 from proto import codec, keys
 from proto.client import Client, connect
 from proto.errors import RemoteError
@@ -119,38 +119,35 @@ def test_cli_status_and_voxelise(
     assert "no such file" in capsys.readouterr().err
 
 
-def test_up_detach_then_down_leaves_nothing_behind(tmp_path: Path) -> None:
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    cli = [sys.executable, "-m", "deploy.cli"]
-    up = subprocess.run(
-        [
-            *cli,
-            "up",
-            "--detach",
-            "--site",
-            "detached",
-            "--listen",
-            endpoint,
-            "--logs",
-            str(tmp_path),
-            "--json",
-        ],
+def _cli(*args: str, timeout_s: float = 60) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "deploy.cli", *args],
         cwd=REPO_ROOT,
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=timeout_s,
+    )
+
+
+def test_up_detach_then_down_leaves_nothing_behind(tmp_path: Path) -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    site = ["--site", "detached"]
+    up = _cli(
+        "up",
+        "--detach",
+        *site,
+        "--listen",
+        endpoint,
+        "--logs",
+        str(tmp_path),
+        "--json",
+        timeout_s=120,
     )
     assert up.returncode == 0, up.stderr
     launcher = json.loads(up.stdout)["pid"]
     try:
         pids = [launcher, *_service_pids(endpoint)]
-        down = subprocess.run(
-            [*cli, "down", "--site", "detached", "--connect", endpoint],
-            cwd=REPO_ROOT,
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
+        down = _cli("down", *site, "--connect", endpoint)
         assert down.returncode == 0, down.stderr
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and any(_alive(p) for p in pids):
@@ -159,13 +156,7 @@ def test_up_detach_then_down_leaves_nothing_behind(tmp_path: Path) -> None:
     finally:
         if _alive(launcher):
             os.killpg(launcher, signal.SIGKILL)
-    status = subprocess.run(
-        [*cli, "status", "--site", "detached", "--connect", endpoint],
-        cwd=REPO_ROOT,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    status = _cli("status", *site, "--connect", endpoint)
     assert status.returncode == 1
     assert status.stderr.startswith("latticetwin: error:")
     assert len(status.stderr.strip().splitlines()) == 1
@@ -195,3 +186,17 @@ def test_example_runs_against_the_site(site: Site) -> None:
     )
     assert run.returncode == 0, run.stderr
     assert "archway:" in run.stdout and "stand on the ground" in run.stdout
+
+
+def test_port_in_use_and_dead_service_are_clear_errors(site: Site, tmp_path: Path) -> None:
+    with pytest.raises(SiteError, match="cannot open the router"):
+        Site(name="clash", listen=(site.endpoint,)).start()
+    broken = Site(
+        name="broken",
+        listen=(f"tcp/127.0.0.1:{free_port()}",),
+        services=["no_such_service"],
+        log_dir=tmp_path,
+    )
+    with pytest.raises(SiteError, match="no_such_service exited"):
+        broken.start()
+    assert not broken.processes, "a failed start must stop what it started"
