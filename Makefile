@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/python -m deploy.demo --out out/demo
+	$(BIN)/latticetwin demo --out out/demo
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

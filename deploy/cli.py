@@ -274,10 +274,10 @@ def cmd_structures_export(args: argparse.Namespace) -> None:
 
 
 def cmd_demo(args: argparse.Namespace) -> None:
-    from deploy.demo import run_demo
+    from deploy.demo import run_demo, summary_text
 
     summary = run_demo(args.out, progress=not args.json)
-    _emit(args, summary, f"report: {summary['report']}")
+    _emit(args, summary, summary_text(summary))
 
 
 # -- parser -------------------------------------------------------------------------------

@@ -92,6 +92,7 @@ def run_demo(out: Path, progress: bool = True) -> dict[str, Any]:
                 steps.set_postfix_str(f"voxelising {stem}")
                 t0 = time.perf_counter()
                 reply: VoxeliseReply = client.call(VOXELISE, request)
+                round_trip_s = time.perf_counter() - t0
                 files = write_voxel_outputs(reply, out, stem)
                 print(voxelise_summary(stem, reply), file=sys.stderr)
                 runs.append(
@@ -103,7 +104,7 @@ def run_demo(out: Path, progress: bool = True) -> dict[str, Any]:
                         "n_triangles": reply.n_triangles,
                         "voxelise_s": reply.voxelise_s,
                         "load_s": reply.load_s,
-                        "round_trip_s": time.perf_counter() - t0,
+                        "round_trip_s": round_trip_s,
                         "warnings": reply.warnings,
                         "picture": Path(files["picture"]).name,
                     }
@@ -153,7 +154,7 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
         f"<tr><td>{html.escape(r['name'])}</td><td>{html.escape(r['what'])}</td>"
         f"<td>{r['n_cells']}</td><td>{'x'.join(map(str, r['shape']))}</td>"
         f"<td>{r['n_triangles']}</td><td>{r['voxelise_s'] * 1e3:.1f}</td>"
-        f"<td>{r['round_trip_s'] * 1e3:.0f}</td></tr>"
+        f"<td>{r['round_trip_s'] * 1e3:.1f}</td></tr>"
         for r in summary["runs"]
     )
     suite_rows = "".join(
@@ -189,12 +190,28 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
     )
 
 
+def summary_text(summary: dict[str, Any]) -> str:
+    """The demo's result as a few lines for the terminal."""
+    lines = [f"{'input':<16} {'cells':>6} {'voxelise ms':>12} {'round trip ms':>14}"]
+    lines += [
+        f"{r['name']:<16} {r['n_cells']:>6} {r['voxelise_s'] * 1e3:>12.1f} "
+        f"{r['round_trip_s'] * 1e3:>14.1f}"
+        for r in summary["runs"]
+    ]
+    worst = max(summary["structures"], key=lambda s: abs(s["error"]))
+    lines.append(
+        f"{len(summary['structures'])} benchmark structures voxelised; largest deviation from "
+        f"Table D.3: {worst['name']} {worst['error']:+.1%}"
+    )
+    lines.append(f"whole run {summary['seconds']:.1f} s; report: {summary['report']}")
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(prog="python -m deploy.demo", description=__doc__)
     parser.add_argument("--out", type=Path, default=Path("out/demo"), help="report folder")
     args = parser.parse_args()
-    summary = run_demo(args.out)
-    print(f"report: {summary['report']}")
+    print(summary_text(run_demo(args.out)))
 
 
 if __name__ == "__main__":
