@@ -32,6 +32,7 @@ from proto.voxeliser import (
     MESH_FILE_TYPES,
     STRUCTURE_MESH,
     STRUCTURES,
+    UNIT_TO_M,
     VOXELISE,
     StructureMeshRequest,
     VoxeliseReply,
@@ -343,7 +344,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _common(p)
     p.add_argument("target", help="a mesh file (STL, OBJ, PLY, OFF, GLB) or a structure name")
-    p.add_argument("--unit", choices=["mm", "m"], default=None, help="unit of the mesh file")
+    p.add_argument(
+        "--unit", choices=list(UNIT_TO_M), default=None, help="unit of the mesh file's coordinates"
+    )
     p.add_argument("--scale", type=float, default=None, help="factor from file units to metres")
     p.add_argument("--max-cells", type=int, default=None, help="cap on the grid's cell count")
     p.add_argument("--out", type=Path, default=None, help="write cells (JSON, NPZ) and a PNG here")

@@ -12,6 +12,10 @@ from proto.procedures import Procedure
 MeshFileType = Literal["stl", "obj", "ply", "off", "glb"]
 MESH_FILE_TYPES: Final[tuple[str, ...]] = ("stl", "obj", "ply", "off", "glb")
 
+MeshUnit = Literal["m", "cm", "mm", "in"]
+UNIT_TO_M: Final[dict[str, float]] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
+"""Length of one file unit in metres. STL carries no unit, so the caller has to say."""
+
 
 class VoxeliseRequest(Message):
     """Voxelise a mesh given as file bytes, or a benchmark structure given by name."""
@@ -19,7 +23,7 @@ class VoxeliseRequest(Message):
     mesh: bytes | None = Field(default=None, description="the mesh file's bytes")
     file_type: MeshFileType | None = Field(default=None, description="format of ``mesh``")
     structure: str | None = Field(default=None, description="a Table D.3 name, e.g. simple-bench")
-    unit: Literal["mm", "m"] | None = Field(default=None, description="unit of the file")
+    unit: MeshUnit | None = Field(default=None, description="unit of the file's coordinates")
     scale: float | None = Field(default=None, gt=0.0, description="factor to metres")
     max_cells: int | None = Field(default=None, gt=0, description="cap on the grid's cells")
 

@@ -14,6 +14,7 @@ import trimesh
 
 from proto.messages import Empty, VoxelGrid
 from proto.voxeliser import (
+    UNIT_TO_M,
     StructureInfo,
     StructureList,
     StructureMeshReply,
@@ -32,7 +33,7 @@ def _mesh_for(request: VoxeliseRequest) -> tuple[str, TriangleMesh]:
     if request.structure is not None:
         get_spec(request.structure)  # raises UnknownStructureError with the valid names
         mesh = structure_mesh(request.structure)
-        factor = (1e-3 if request.unit == "mm" else 1.0) * (request.scale or 1.0)
+        factor = UNIT_TO_M[request.unit or "m"] * (request.scale or 1.0)
         if factor != 1.0:
             mesh = TriangleMesh(mesh.vertices_m * factor, mesh.faces)
         return request.structure, mesh

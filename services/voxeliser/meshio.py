@@ -23,14 +23,13 @@ import numpy as np
 import trimesh
 from numpy.typing import NDArray
 
+from proto.voxeliser import UNIT_TO_M
 from services.voxeliser.errors import MeshFormatError, ScaleError, VoxeliserError
 from services.voxeliser.mesh import TriangleMesh
 
 SUPPORTED_FILE_TYPES: Final[frozenset[str]] = frozenset({"stl", "obj", "ply", "off", "glb"})
 """File types :func:`load_mesh` reads (lower case, no dot)."""
 
-UNIT_TO_M: Final[dict[str, float]] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
-"""Length of one file unit in metres. STL carries no unit, so the caller has to say."""
 
 _GLTF_Y_UP_TO_Z_UP: Final[NDArray[np.float64]] = np.array(
     [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]
