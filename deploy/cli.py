@@ -214,9 +214,10 @@ def write_voxel_outputs(reply: VoxeliseReply, out: Path, stem: str) -> dict[str,
 
 def voxelise_summary(stem: str, reply: VoxeliseReply) -> str:
     nx, ny, nz = reply.grid.shape
+    bodies = f"{reply.n_bodies} bod{'y' if reply.n_bodies == 1 else 'ies'}"
     text = (
         f"{stem}: {reply.n_cells} cells on a {nx}x{ny}x{nz} grid, {reply.n_triangles} "
-        f"triangles, {reply.n_bodies} bodies; load {reply.load_s * 1e3:.1f} ms, "
+        f"triangles, {bodies}; load {reply.load_s * 1e3:.1f} ms, "
         f"voxelise {reply.voxelise_s * 1e3:.1f} ms; axes disagree on "
         f"{reply.disagreement_fraction:.1%} of cells"
     )
@@ -398,9 +399,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (CliError, LatticeTwinError, SiteError, OSError, ValueError) as exc:
         print(f"latticetwin: error: {exc}", file=sys.stderr)
         return 1
-    except zenoh.ZError as exc:
+    except zenoh.ZError:
         print(
-            f"latticetwin: error: cannot reach the site router at {args.connect}: {exc}",
+            f"latticetwin: error: no site router answers at {getattr(args, 'connect', '')} "
+            "(start a site with `latticetwin up`, or pass --connect)",
             file=sys.stderr,
         )
         return 1

@@ -6,11 +6,9 @@ separately because loading a mesh costs more than voxelising it (field note, §6
 
 from __future__ import annotations
 
-import io
 import time
 
 import numpy as np
-import trimesh
 
 from proto.messages import Empty, VoxelGrid
 from proto.voxeliser import (
@@ -22,9 +20,8 @@ from proto.voxeliser import (
     VoxeliseReply,
     VoxeliseRequest,
 )
-from services.voxeliser.errors import MeshFormatError
 from services.voxeliser.mesh import TriangleMesh
-from services.voxeliser.meshio import load_mesh, prepare
+from services.voxeliser.meshio import export_mesh, load_mesh, prepare
 from services.voxeliser.structures import STRUCTURES, get_spec, structure_mesh
 from services.voxeliser.voxelise import MAX_GRID_CELLS, voxelise
 
@@ -90,17 +87,9 @@ def handle_structures(_request: Empty) -> StructureList:
 def handle_structure_mesh(request: StructureMeshRequest) -> StructureMeshReply:
     """One benchmark structure's mesh as file bytes (metres, Z up)."""
     mesh = structure_mesh(request.name)
-    tm = trimesh.Trimesh(mesh.vertices_m, mesh.faces, process=False)
-    buffer = io.BytesIO()
-    try:
-        tm.export(buffer, file_type=request.file_type)
-    except (ValueError, NotImplementedError) as exc:
-        raise MeshFormatError(
-            f"cannot export as {request.file_type}: {exc}", field="file_type"
-        ) from exc
     return StructureMeshReply(
         name=request.name,
         file_type=request.file_type,
-        mesh=buffer.getvalue(),
+        mesh=export_mesh(mesh, request.file_type),
         n_triangles=mesh.n_triangles,
     )

@@ -90,6 +90,24 @@ def load_mesh(
     return mesh
 
 
+def export_mesh(mesh: TriangleMesh, file_type: str) -> bytes:
+    """Write a mesh in metres as file bytes: STL, OBJ, PLY, OFF or GLB.
+
+    The inverse of :func:`load_mesh`: a GLB is written in glTF's Y-up frame, so that any glTF
+    reader (and ``load_mesh``) sees it upright. Raises MeshFormatError (field "file_type").
+    """
+    kind = _file_type(b"", file_type)
+    vertices = mesh.vertices_m
+    if kind == "glb":
+        vertices = vertices @ _GLTF_Y_UP_TO_Z_UP  # row vectors: applies the inverse rotation
+    buffer = io.BytesIO()
+    try:
+        trimesh.Trimesh(vertices, mesh.faces, process=False).export(buffer, file_type=kind)
+    except Exception as exc:  # trimesh's exporters raise a variety of errors
+        raise MeshFormatError(f"cannot write the mesh as {kind}: {exc}", "file_type") from exc
+    return buffer.getvalue()
+
+
 def validate_mesh(mesh: TriangleMesh) -> None:
     """Raise MeshFormatError (field "mesh") unless the mesh has faces, finite coordinates and
     face indices that name existing vertices."""

@@ -136,6 +136,12 @@ def voxelise(
     disagreement = (any_axis - all_axes) / any_axis if any_axis else 0.0
 
     warnings: list[str] = []
+    extent_m = np.ptp(mesh.triangles_m.reshape(-1, 3), axis=0) if mesh.n_triangles else None
+    if extent_m is not None and float(extent_m.max()) < pitch_m:
+        warnings.append(
+            f"the mesh is only {float(extent_m.max()):.3g} m across, less than one "
+            f"{pitch_m * 1000:g} mm cell: check the unit or scale"
+        )
     if not occupancy.any():
         warnings.append(
             "no cell is inside: the mesh encloses no volume (triangle soup or open surface)"

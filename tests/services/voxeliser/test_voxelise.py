@@ -291,3 +291,12 @@ def test_mesh_without_vertices_raises() -> None:
     empty = TriangleMesh(vertices_m=np.zeros((0, 3)), faces=np.zeros((0, 3), dtype=np.int64))
     with pytest.raises(MeshFormatError):
         voxelise(empty)
+
+
+def test_a_mesh_smaller_than_a_cell_says_so() -> None:
+    box = trimesh.creation.box(extents=(0.01, 0.02, 0.03))
+    result = voxelise(
+        TriangleMesh(np.asarray(box.vertices, float), np.asarray(box.faces, np.int64))
+    )
+    assert result.n_cells == 0
+    assert any("less than one 75 mm cell" in w for w in result.warnings)
