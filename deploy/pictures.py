@@ -47,12 +47,13 @@ def render_cells(
     cells: NDArray[np.integer],
     title: str = "",
     size_px: tuple[int, int] = (960, 720),
-    highlight: NDArray[np.integer] | None = None,
+    cell_colours: NDArray[np.floating] | None = None,
 ) -> Image.Image:
     """An isometric picture of the cells.
 
-    cells: (n, 3) integer cell indices. highlight: optional (m, 3) cells drawn in red (for
-    later verdict pictures). Returns an RGB image.
+    cells: (n, 3) integer cell indices. cell_colours: optional (n, 3) RGB in 0..255 per cell
+    (a verdict, a block identity); by default the colour follows the layer height.
+    Returns an RGB image.
     """
     image = Image.new("RGB", size_px, (250, 250, 247))
     draw = ImageDraw.Draw(image)
@@ -64,21 +65,19 @@ def render_cells(
         draw.text((16, 40), "no occupied cells", fill=(160, 30, 30), font=font)
         return image
     occupied = {tuple(c) for c in cells.tolist()}
-    marked = (
-        {tuple(c) for c in np.asarray(highlight).reshape(-1, 3).tolist()}
-        if highlight is not None
-        else set()
-    )
     z_max = max(1, int(cells[:, 2].max()))
     quads: list[tuple[float, NDArray[np.float64], tuple[int, int, int]]] = []
-    base = _ramp(cells[:, 2] / z_max)
+    base = (
+        np.asarray(cell_colours, dtype=np.float64).reshape(-1, 3)
+        if cell_colours is not None
+        else _ramp(cells[:, 2] / z_max)
+    )
     for axis, (normal, corners) in _FACES.items():
         neighbour = cells + normal
         exposed = np.array([tuple(n) not in occupied for n in neighbour.tolist()], dtype=bool)
         for idx in np.flatnonzero(exposed):
             cell = cells[idx]
-            colour = (255.0, 70.0, 70.0) if tuple(cell.tolist()) in marked else base[idx]
-            rgb = tuple(int(v * _SHADE[axis]) for v in colour)
+            rgb = tuple(int(v * _SHADE[axis]) for v in base[idx])
             pts = cell + corners
             depth = float((cell + 0.5) @ VIEW_DIR) + 0.01 * float(normal @ VIEW_DIR)
             quads.append((depth, pts, (rgb[0], rgb[1], rgb[2])))
@@ -124,3 +123,19 @@ def contact_sheet(
         tile = render_cells(cells, title, size_px=tile_px)
         sheet.paste(tile, ((i % columns) * tile_px[0], (i // columns) * tile_px[1]))
     return sheet
+
+
+VERDICT_MAGENTA: Final = (214.0, 0.0, 160.0)
+"""The colour reserved for a block that admits no admissible force assignment (§3.1 figures)."""
+_SCORE_RAMP: Final = np.array([[40, 170, 80], [240, 215, 60], [235, 90, 40]], dtype=np.float64)
+
+
+def score_colours(scores: NDArray[np.floating], failing: NDArray[np.bool_]) -> NDArray[np.float64]:
+    """Per-cell colours for stability scores: green (0) through yellow to red (near 1) for
+    blocks that stand, magenta for blocks that fail. scores, failing: (n,). Returns (n, 3)."""
+    t = np.clip(np.asarray(scores, dtype=np.float64), 0.0, 1.0) * (len(_SCORE_RAMP) - 1)
+    lo = np.floor(t).astype(int).clip(0, len(_SCORE_RAMP) - 2)
+    frac = (t - lo)[:, None]
+    colours: NDArray[np.float64] = _SCORE_RAMP[lo] * (1 - frac) + _SCORE_RAMP[lo + 1] * frac
+    colours[np.asarray(failing, dtype=bool)] = VERDICT_MAGENTA
+    return colours

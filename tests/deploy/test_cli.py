@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from deploy.cli import build_parser, main
-from deploy.pictures import render_cells
+from deploy.pictures import render_cells, score_colours
 from tests.support import free_port
 
 COMMANDS = [
@@ -61,11 +61,14 @@ def test_picture_shows_the_cells() -> None:
     background = image[-1, -1]
     drawn = np.any(image != background, axis=2)
     assert drawn.mean() > 0.05
-    corner = np.array([[3, 0, 2]])  # top, +x and -y faces all visible
-    marked = np.asarray(render_cells(cells, highlight=corner)).astype(int)
-    reddish = (marked[..., 0] > 120) & (marked[..., 0] > 2 * marked[..., 1])
-    assert reddish.sum() > 100
+    failing = np.zeros(len(cells), dtype=bool)
+    failing[cells.tolist().index([3, 0, 2])] = True  # a corner: top, +x and -y faces visible
+    coloured = np.asarray(
+        render_cells(cells, cell_colours=score_colours(np.zeros(len(cells)), failing))
+    ).astype(int)
+    magenta = (coloured[..., 0] > 120) & (coloured[..., 1] < 40) & (coloured[..., 2] > 90)
+    assert magenta.sum() > 100
     plain = np.asarray(render_cells(cells)).astype(int)
-    assert ((plain[..., 0] > 120) & (plain[..., 0] > 2 * plain[..., 1])).sum() == 0
+    assert ((plain[..., 0] > 120) & (plain[..., 1] < 40) & (plain[..., 2] > 90)).sum() == 0
     empty = np.asarray(render_cells(np.zeros((0, 3), dtype=int)))
     assert empty.shape == image.shape

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import proto.site
+import proto.stability
 import proto.voxeliser
 from proto import codec
 from proto.errors import DecodeError
@@ -21,6 +22,22 @@ from proto.messages import (
     VoxelGrid,
 )
 from proto.site import LiveService, SiteStatus
+from proto.stability import (
+    AnalyseReply,
+    AnalyseRequest,
+    BlockCells,
+    BlockVerdict,
+    CertifyReply,
+    CertifyRequest,
+    ConnectionUse,
+    Load,
+    LoadMapReply,
+    LoadMapRequest,
+    Robot,
+    SolveSettings,
+    StepVerdict,
+    StructureInput,
+)
 from proto.voxeliser import (
     StructureInfo,
     StructureList,
@@ -37,7 +54,69 @@ GRID = VoxelGrid(
     cells=np.array([[0, 0, 0], [3, 2, 1]], dtype=np.int32),
 )
 
+CELLS = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], dtype=np.int64)
+FOOT = np.array([[0, 0, 1], [1, 0, 1]], dtype=np.int64)
+BLOCKS = StructureInput(blocks=[BlockCells(block_id="b0", cells=CELLS)])
+ROBOT = Robot(feet=(FOOT, FOOT + np.array([0, 1, 0])), com_m=(0.075, 0.075, 0.3))
+VERDICT = BlockVerdict(
+    block_id="b0",
+    status="residual",
+    score=1.0,
+    residual_n=0.2,
+    max_tension_n=40.0,
+    compression_n=3.0,
+    cells=CELLS,
+)
+
 EXAMPLES: dict[type[Message], Message] = {
+    BlockCells: BlockCells(block_id="b0", cells=CELLS, mass_kg=0.23),
+    Robot: ROBOT,
+    Load: Load(cell=(0, 0, 0), force_n=44.1),
+    SolveSettings: SolveSettings(t_snap_n=8.0, model="lego"),
+    StructureInput: StructureInput(document="2x4 (0,0,0)", format="brickgpt"),
+    AnalyseRequest: AnalyseRequest(
+        structure=BLOCKS, robots=[ROBOT], loads=[Load(cell=(1, 1, 0), force_n=1.0)]
+    ),
+    BlockVerdict: VERDICT,
+    ConnectionUse: ConnectionUse(
+        block_id="b0",
+        other=None,
+        kind="ground",
+        axis="z",
+        used_n=2.0,
+        capacity_n=40.0,
+        utilisation=0.05,
+    ),
+    AnalyseReply: AnalyseReply(
+        stable=False,
+        failing=["b0"],
+        blocks=[VERDICT],
+        connections=[],
+        objective=0.2,
+        solve_s=0.01,
+        build_s=0.001,
+        rows=10,
+        cols=20,
+        nonzeros=50,
+        iterations=7,
+        solver_status="Optimal",
+    ),
+    CertifyRequest: CertifyRequest(structure=BLOCKS, stances=[[ROBOT]]),
+    StepVerdict: StepVerdict(
+        step=0, block_id="b0", stable=True, failing=[], solve_s=0.002, warm=True
+    ),
+    CertifyReply: CertifyReply(
+        all_stand=False,
+        first_failing_step=3,
+        first_failing=[VERDICT],
+        steps=[],
+        total_s=0.5,
+        cold_fallbacks=0,
+    ),
+    LoadMapRequest: LoadMapRequest(structure=BLOCKS),
+    LoadMapReply: LoadMapReply(
+        cells=CELLS, max_load_n=np.array([1.0, 2.0, 3.0, np.inf]), solve_s=0.1
+    ),
     Empty: Empty(),
     ErrorReply: ErrorReply(code="bad_mesh", message="no faces", field="mesh", service="voxeliser"),
     ServiceInfo: ServiceInfo(
@@ -151,6 +230,17 @@ def test_bad_requests_are_refused_with_the_field(
         assert exc.value.error.field == field
     if field == "schema_version":
         assert exc.value.error.code == "schema_version"
+
+
+def test_structure_input_needs_one_source() -> None:
+    import msgpack
+
+    for payload in ({}, {"document": "x"}, {"document": "x", "format": "brickgpt", "blocks": []}):
+        with pytest.raises(DecodeError):
+            codec.decode(msgpack.packb(payload), StructureInput)
+    with pytest.raises(DecodeError) as nan:
+        codec.decode(msgpack.packb({"cell": [0, 0, 0], "force_n": float("nan")}), Load)
+    assert nan.value.error.field == "force_n"
 
 
 def test_corrupt_arrays_are_refused() -> None:

@@ -1,0 +1,159 @@
+"""Calls of the stability service (§3.1, Algorithm 2): analyse, certify, load_map.
+
+A structure reaches the service either as blocks of cells, or as a document the service reads:
+``lattice`` (our own ``Structure`` JSON: cells and catalog block placements), ``stablelego``
+(StableLego's brick JSON) or ``brickgpt`` (BrickGPT's text, one brick a line ``hxw (x,y,z)``).
+"""
+
+from __future__ import annotations
+
+from typing import Final, Literal, Self
+
+from pydantic import Field, model_validator
+
+from proto.lattice import CRUSHING_LOAD_MIN_N, ROBOT_MASS_KG, SNAP_FIT_FRESH_N
+from proto.messages import Array, Index3, Message, Vec3
+from proto.procedures import Procedure
+
+StructureFormat = Literal["lattice", "stablelego", "brickgpt"]
+STRUCTURE_FORMATS: Final[tuple[str, ...]] = ("lattice", "stablelego", "brickgpt")
+ConnectionModel = Literal["milabot", "lego"]
+BlockStatus = Literal["stable", "residual", "snap_over_capacity", "crushing"]
+
+
+class BlockCells(Message):
+    """One block: its id and its cells, (n, 3) integer lattice indices."""
+
+    block_id: str
+    cells: Array
+    mass_kg: float | None = Field(default=None, gt=0.0)
+
+
+class Robot(Message):
+    """A robot on the structure: the top cells under each 2x1 foot, (2, 3) each (§3.1.5)."""
+
+    feet: tuple[Array, Array]
+    com_m: Vec3 | None = Field(default=None, description="centre of mass; None splits 50/50")
+    mass_kg: float = Field(default=ROBOT_MASS_KG, gt=0.0)
+
+
+class Load(Message):
+    """A downward point load on the top face of one occupied cell."""
+
+    cell: Index3
+    force_n: float = Field(ge=0.0, allow_inf_nan=False)
+
+
+class SolveSettings(Message):
+    t_snap_n: float = Field(default=SNAP_FIT_FRESH_N, gt=0.0, description="T_snap^max (eq. 3.6)")
+    c_max_n: float = Field(default=CRUSHING_LOAD_MIN_N, gt=0.0, description="crushing load")
+    model: ConnectionModel = "milabot"
+
+
+class StructureInput(Message):
+    """Blocks given directly, or a document in one of the known formats."""
+
+    blocks: list[BlockCells] | None = None
+    document: str | None = None
+    format: StructureFormat | None = None
+
+    @model_validator(mode="after")
+    def _one_source(self) -> Self:
+        if (self.blocks is None) == (self.document is None):
+            raise ValueError("give exactly one of blocks or document (with its format)")
+        if self.document is not None and self.format is None:
+            raise ValueError("a document needs its format: lattice, stablelego or brickgpt")
+        return self
+
+
+class AnalyseRequest(Message):
+    structure: StructureInput
+    robots: list[Robot] = Field(default_factory=list)
+    loads: list[Load] = Field(default_factory=list)
+    settings: SolveSettings = Field(default_factory=SolveSettings)
+
+
+class BlockVerdict(Message):
+    """One block's verdict; score in [0, 1] (1: fails), the thesis's per-block colour."""
+
+    block_id: str
+    status: BlockStatus
+    score: float
+    residual_n: float
+    max_tension_n: float
+    compression_n: float
+    cells: Array
+
+
+class ConnectionUse(Message):
+    block_id: str
+    other: str | None
+    kind: str
+    axis: str
+    used_n: float
+    capacity_n: float
+    utilisation: float
+
+
+class AnalyseReply(Message):
+    stable: bool
+    failing: list[str]
+    blocks: list[BlockVerdict]
+    connections: list[ConnectionUse]
+    objective: float
+    solve_s: float
+    build_s: float
+    rows: int
+    cols: int
+    nonzeros: int
+    iterations: int
+    solver_status: str
+
+
+class CertifyRequest(Message):
+    """Certify every prefix of the build that places the blocks in their given order.
+
+    stances: the robots standing at each step (one list per block, or none at all).
+    """
+
+    structure: StructureInput
+    stances: list[list[Robot]] = Field(default_factory=list)
+    settings: SolveSettings = Field(default_factory=SolveSettings)
+
+
+class StepVerdict(Message):
+    step: int
+    block_id: str
+    stable: bool
+    failing: list[str]
+    solve_s: float
+    warm: bool
+
+
+class CertifyReply(Message):
+    all_stand: bool
+    first_failing_step: int | None
+    first_failing: list[BlockVerdict]
+    steps: list[StepVerdict]
+    total_s: float
+    cold_fallbacks: int
+
+
+class LoadMapRequest(Message):
+    structure: StructureInput
+    settings: SolveSettings = Field(default_factory=SolveSettings)
+
+
+class LoadMapReply(Message):
+    """Largest admissible point load per walkable top cell: cells (n, 3), max_load_n (n,)."""
+
+    cells: Array
+    max_load_n: Array
+    solve_s: float
+
+
+SERVICE: Final[str] = "stability"
+
+ANALYSE: Final = Procedure(SERVICE, "analyse", AnalyseRequest, AnalyseReply)
+CERTIFY: Final = Procedure(SERVICE, "certify", CertifyRequest, CertifyReply)
+LOAD_MAP: Final = Procedure(SERVICE, "load_map", LoadMapRequest, LoadMapReply)
