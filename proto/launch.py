@@ -7,11 +7,12 @@ parsed flags into a ``BusConfig``; the launcher passes the same flags to every p
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 
 import zenoh
 
 from proto.bus import DEFAULT_ROUTER_ENDPOINT, BusConfig, ServiceRuntime
-from proto.observe import DEFAULT_METRICS_HOST, logger
+from proto.observe import DEFAULT_METRICS_HOST, configure_logging, logger
 
 
 def add_service_arguments(parser: argparse.ArgumentParser) -> None:
@@ -58,3 +59,21 @@ def run_or_exit(runtime: ServiceRuntime) -> int:
         logger().error("service_failed", reason=f"{type(exc).__name__}: {exc}")
         return 1
     return 0
+
+
+def service_main(
+    service: str, build: Callable[..., ServiceRuntime], argv: list[str] | None = None
+) -> int:
+    """What every ``python -m services.<name>`` does: flags, JSON logs, serve until stopped.
+
+    ``build(site, bus, metrics_port, metrics_host)`` returns the service's runtime.
+    """
+    parser = argparse.ArgumentParser(
+        prog=f"python -m services.{service}",
+        description=f"Run the {service} service until SIGTERM or Ctrl-C.",
+    )
+    add_service_arguments(parser)
+    args = parser.parse_args(argv)
+    configure_logging(service)
+    runtime = build(args.site, bus_from_args(args), metrics_port_from_args(args), args.metrics_host)
+    return run_or_exit(runtime)
