@@ -21,7 +21,7 @@ from typing import Any, Final
 from prometheus_client.parser import text_string_to_metric_families
 from tqdm import tqdm
 
-from deploy.cli import voxelise_summary, write_voxel_outputs
+from deploy.cli_voxel import voxelise_summary, write_voxel_outputs
 from deploy.pictures import contact_sheet
 from deploy.site import Site
 from proto.client import connect

@@ -17,6 +17,7 @@ COMMANDS = [
     ["structures"],
     ["structures", "list"],
     ["structures", "export"],
+    ["analyse"],
     ["demo"],
 ]
 
