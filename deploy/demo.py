@@ -1,9 +1,14 @@
 """The main job (`make demo`): a local site on loopback, the pipeline on a default structure,
 a report with pictures, and a clean stop.
 
-At this stage the pipeline is the voxeliser: the default benchmark structure and one real
-mesh from the shared test data go through the bus, and the report shows their cells. Later
-stages join here as they land, so the demo always shows the whole system as it is.
+Each stage is a client of the bus and adds one section to ``report.html``:
+
+1. voxelise (§2.1.1): the default benchmark structure and a real mesh from the shared test
+   data, then the whole Table D.3 suite against the table's voxel counts;
+2. stability (§3.1): the six-block staircase of Figures 3.6 and 3.7 swept over T_snap, bare
+   and with a robot on its top step, and StableLego's nine labelled structures in the LEGO model.
+
+Later stages join here as they land, so the demo always shows the whole system as it is.
 """
 
 from __future__ import annotations
@@ -18,16 +23,27 @@ import urllib.request
 from pathlib import Path
 from typing import Any, Final
 
+import numpy as np
 from prometheus_client.parser import text_string_to_metric_families
 from tqdm import tqdm
 
 from deploy.cli_voxel import voxelise_summary, write_voxel_outputs
-from deploy.pictures import contact_sheet
+from deploy.pictures import contact_sheet, score_colours
 from deploy.site import Site
-from proto.client import connect
+from proto.client import Client, connect
 from proto.messages import Empty
 from proto.procedures import info
+from proto.stability import (
+    ANALYSE,
+    AnalyseReply,
+    AnalyseRequest,
+    BlockCells,
+    Robot,
+    SolveSettings,
+    StructureInput,
+)
 from proto.voxeliser import STRUCTURES, VOXELISE, VoxeliseReply, VoxeliseRequest
+from services.stability.examples import staircase, staircase_robot
 
 DEFAULT_STRUCTURE: Final[str] = "simple-bench"
 """The default benchmark structure: the smallest full benchmark of Table D.3."""
@@ -36,8 +52,11 @@ DEMO_MESH: Final[str] = "gz_pier.stl"
 DEMO_MESH_SCALE: Final[float] = 0.23
 """The shared mesh the demo voxelises, at the scale its manifest gives (about 2,000 cells)."""
 
+STAIRCASE_SWEEP_N: Final[tuple[float, ...]] = (4.0, 20.0, 40.0, 400.0)
+"""The snap-fit capacities of Figures 3.6 and 3.7."""
+
 REPO_ROOT: Final[Path] = Path(__file__).resolve().parents[1]
-SHARED_MESHES: Final[Path] = REPO_ROOT.parent / "shared" / "meshes"
+SHARED: Final[Path] = REPO_ROOT.parent / "shared"
 
 
 def _free_loopback_port() -> int:
@@ -56,78 +75,46 @@ def _scrape_requests(port: int) -> float:
     )
 
 
-def run_demo(out: Path, progress: bool = True) -> dict[str, Any]:
-    """Run the demo and write ``out/report.html``; returns the summary it also saves as JSON."""
-    out.mkdir(parents=True, exist_ok=True)
-    site = Site(
-        name="demo", listen=(f"tcp/127.0.0.1:{_free_loopback_port()}",), log_dir=out / "logs"
-    )
-    steps = tqdm(total=5, desc="demo", unit="step", file=sys.stderr, disable=not progress)
+# -- stage 1: voxelise --------------------------------------------------------------------
+
+
+def voxelise_stage(client: Client, out: Path) -> dict[str, Any]:
+    """The default structure and one shared mesh, then the Table D.3 suite."""
+    jobs: list[tuple[str, VoxeliseRequest, str]] = [
+        (DEFAULT_STRUCTURE, VoxeliseRequest(structure=DEFAULT_STRUCTURE), "Table D.3 structure")
+    ]
+    mesh_path = SHARED / "meshes" / DEMO_MESH
+    if mesh_path.is_file():
+        request = VoxeliseRequest(
+            mesh=mesh_path.read_bytes(), file_type="stl", scale=DEMO_MESH_SCALE
+        )
+        jobs.append((mesh_path.stem, request, f"shared mesh at scale {DEMO_MESH_SCALE}"))
     runs: list[dict[str, Any]] = []
-    t_start = time.perf_counter()
-    steps.set_postfix_str("starting the site")
-    with site:
-        steps.update(1)
-        with connect(site=site.name, endpoint=site.endpoint, timeout_s=120) as client:
-            structures = client.call(STRUCTURES, Empty()).structures
-            jobs: list[tuple[str, VoxeliseRequest, str]] = [
-                (
-                    DEFAULT_STRUCTURE,
-                    VoxeliseRequest(structure=DEFAULT_STRUCTURE),
-                    "benchmark structure (Table D.3)",
-                )
-            ]
-            mesh_path = SHARED_MESHES / DEMO_MESH
-            if mesh_path.is_file():
-                jobs.append(
-                    (
-                        mesh_path.stem,
-                        VoxeliseRequest(
-                            mesh=mesh_path.read_bytes(), file_type="stl", scale=DEMO_MESH_SCALE
-                        ),
-                        f"shared mesh at scale {DEMO_MESH_SCALE}",
-                    )
-                )
-            for stem, request, what in jobs:
-                steps.set_postfix_str(f"voxelising {stem}")
-                t0 = time.perf_counter()
-                reply: VoxeliseReply = client.call(VOXELISE, request)
-                round_trip_s = time.perf_counter() - t0
-                files = write_voxel_outputs(reply, out, stem)
-                print(voxelise_summary(stem, reply), file=sys.stderr)
-                runs.append(
-                    {
-                        "name": stem,
-                        "what": what,
-                        "n_cells": reply.n_cells,
-                        "shape": list(reply.grid.shape),
-                        "n_triangles": reply.n_triangles,
-                        "voxelise_s": reply.voxelise_s,
-                        "load_s": reply.load_s,
-                        "round_trip_s": round_trip_s,
-                        "warnings": reply.warnings,
-                        "picture": Path(files["picture"]).name,
-                    }
-                )
-                steps.update(1)
-            steps.set_postfix_str("voxelising the benchmark suite")
-            suite = [
-                (s, client.call(VOXELISE, VoxeliseRequest(structure=s.name))) for s in structures
-            ]
-            contact_sheet(
-                [
-                    (r.grid.cells, f"{s.name}: {r.n_cells} (table {s.voxels_table})")
-                    for s, r in suite
-                ]
-            ).save(out / "structures.png", format="PNG", optimize=True)
-            about = client.call(info("voxeliser"), Empty())
-            requests = _scrape_requests(about.metrics_port) if about.metrics_port else 0.0
-            steps.update(1)
-        steps.set_postfix_str("stopping the site")
-    steps.update(1)
-    steps.close()
-    summary: dict[str, Any] = {
-        "site": site.name,
+    for stem, request, what in jobs:
+        t0 = time.perf_counter()
+        reply: VoxeliseReply = client.call(VOXELISE, request)
+        round_trip_s = time.perf_counter() - t0
+        files = write_voxel_outputs(reply, out, stem)
+        print(voxelise_summary(stem, reply), file=sys.stderr)
+        runs.append(
+            {
+                "name": stem,
+                "what": what,
+                "n_cells": reply.n_cells,
+                "shape": list(reply.grid.shape),
+                "n_triangles": reply.n_triangles,
+                "voxelise_s": reply.voxelise_s,
+                "round_trip_s": round_trip_s,
+                "warnings": reply.warnings,
+                "picture": Path(files["picture"]).name,
+            }
+        )
+    listing = client.call(STRUCTURES, Empty()).structures
+    suite = [(s, client.call(VOXELISE, VoxeliseRequest(structure=s.name))) for s in listing]
+    contact_sheet(
+        [(r.grid.cells, f"{s.name}: {r.n_cells} (table {s.voxels_table})") for s, r in suite]
+    ).save(out / "structures.png", format="PNG", optimize=True)
+    return {
         "runs": runs,
         "structures": [
             {
@@ -140,28 +127,133 @@ def run_demo(out: Path, progress: bool = True) -> dict[str, Any]:
             }
             for s, r in suite
         ],
-        "voxeliser_requests_counted": requests,
-        "seconds": time.perf_counter() - t_start,
-        "report": str(out / "report.html"),
     }
+
+
+# -- stage 2: stability -------------------------------------------------------------------
+
+
+def _tile(reply: AnalyseReply, title: str) -> tuple[Any, str, Any]:
+    sizes = [len(v.cells) for v in reply.blocks]
+    cells = np.concatenate([v.cells for v in reply.blocks])
+    scores = np.repeat([v.score for v in reply.blocks], sizes)
+    failing = np.repeat([v.status != "stable" for v in reply.blocks], sizes)
+    return cells, title, score_colours(scores, failing)
+
+
+def stability_stage(client: Client, out: Path) -> dict[str, Any]:
+    """Figures 3.6 and 3.7 re-run, and StableLego's labelled structures."""
+    blocks = [BlockCells(block_id=b.block_id, cells=b.cells) for b in staircase()]
+    stance = staircase_robot()
+    robot = Robot(feet=stance.feet_cells, com_m=stance.com_m)
+    sweep: list[dict[str, Any]] = []
+    tiles = []
+    for loaded in (False, True):
+        for t_snap_n in STAIRCASE_SWEEP_N:
+            reply = client.call(
+                ANALYSE,
+                AnalyseRequest(
+                    structure=StructureInput(blocks=blocks),
+                    robots=[robot] if loaded else [],
+                    settings=SolveSettings(t_snap_n=t_snap_n),
+                ),
+            )
+            what = "robot on top step" if loaded else "bare"
+            sweep.append(
+                {
+                    "t_snap_n": t_snap_n,
+                    "loaded": loaded,
+                    "failing": len(reply.failing),
+                    "blocks": len(reply.blocks),
+                    "solve_ms": reply.solve_s * 1e3,
+                }
+            )
+            tiles.append(_tile(reply, f"{what}, {t_snap_n:g} N: {len(reply.failing)} of 6 fail"))
+    contact_sheet(tiles).save(out / "staircase.png", format="PNG", optimize=True)
+    peers = SHARED / "peers" / "stablelego"
+    lego: list[dict[str, Any]] = []
+    if (peers / "labels.json").is_file():
+        for name, entry in json.loads((peers / "labels.json").read_text()).items():
+            reply = client.call(
+                ANALYSE,
+                AnalyseRequest(
+                    structure=StructureInput(
+                        document=(peers / name).read_text(), format="stablelego"
+                    ),
+                    settings=SolveSettings(model="lego"),
+                ),
+            )
+            label = entry["label"].split()[0]
+            lego.append(
+                {
+                    "name": name,
+                    "label": label,
+                    "ours": "stable" if reply.stable else "unstable",
+                    "agrees": reply.stable == (label == "stable"),
+                }
+            )
+    return {"staircase": sweep, "stablelego": lego}
+
+
+# -- the run ------------------------------------------------------------------------------
+
+
+def run_demo(out: Path, progress: bool = True) -> dict[str, Any]:
+    """Run the demo and write ``out/report.html``; returns the summary it also saves as JSON."""
+    out.mkdir(parents=True, exist_ok=True)
+    site = Site(
+        name="demo", listen=(f"tcp/127.0.0.1:{_free_loopback_port()}",), log_dir=out / "logs"
+    )
+    bar = tqdm(total=4, desc="demo", unit="stage", file=sys.stderr, disable=not progress)
+    t_start = time.perf_counter()
+    bar.set_postfix_str("starting the site")
+    summary: dict[str, Any] = {"site": site.name, "report": str(out / "report.html")}
+    with site:
+        bar.update(1)
+        with connect(site=site.name, endpoint=site.endpoint, timeout_s=120) as client:
+            bar.set_postfix_str("voxelise")
+            summary.update(voxelise_stage(client, out))
+            bar.update(1)
+            bar.set_postfix_str("stability")
+            summary.update(stability_stage(client, out))
+            bar.update(1)
+            requests = 0.0
+            for service in ("voxeliser", "stability"):
+                about = client.call(info(service), Empty())
+                requests += _scrape_requests(about.metrics_port) if about.metrics_port else 0.0
+            summary["requests_counted"] = requests
+        bar.set_postfix_str("stopping the site")
+    bar.update(1)
+    bar.close()
+    summary["seconds"] = time.perf_counter() - t_start
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     _write_report(out / "report.html", summary)
     return summary
 
 
-def _write_report(path: Path, summary: dict[str, Any]) -> None:
-    rows = "".join(
-        f"<tr><td>{html.escape(r['name'])}</td><td>{html.escape(r['what'])}</td>"
-        f"<td>{r['n_cells']}</td><td>{'x'.join(map(str, r['shape']))}</td>"
-        f"<td>{r['n_triangles']}</td><td>{r['voxelise_s'] * 1e3:.1f}</td>"
-        f"<td>{r['round_trip_s'] * 1e3:.1f}</td></tr>"
-        for r in summary["runs"]
+def _table(header: list[str], rows: list[list[Any]]) -> str:
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
+    body = "".join(
+        "<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in row) + "</tr>" for row in rows
     )
-    suite_rows = "".join(
-        f"<tr><td>{html.escape(s['title'])}</td><td>{s['voxels_table']}</td>"
-        f"<td>{s['voxels']}</td><td>{s['error']:+.1%}</td>"
-        f"<td>{html.escape(s['description'])}</td></tr>"
-        for s in summary["structures"]
+    return f"<table><tr>{head}</tr>{body}</table>"
+
+
+def _write_report(path: Path, summary: dict[str, Any]) -> None:
+    runs = _table(
+        ["input", "what", "cells", "grid", "triangles", "voxelise ms", "round trip ms"],
+        [
+            [
+                r["name"],
+                r["what"],
+                r["n_cells"],
+                "x".join(map(str, r["shape"])),
+                r["n_triangles"],
+                f"{r['voxelise_s'] * 1e3:.1f}",
+                f"{r['round_trip_s'] * 1e3:.1f}",
+            ]
+            for r in summary["runs"]
+        ],
     )
     figures = "".join(
         f"<figure><img src='{html.escape(r['picture'])}' width='640'>"
@@ -170,23 +262,52 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
         + "</figcaption></figure>"
         for r in summary["runs"]
     )
+    suite = _table(
+        ["structure", "table", "ours", "error", "shape"],
+        [
+            [s["title"], s["voxels_table"], s["voxels"], f"{s['error']:+.1%}", s["description"]]
+            for s in summary["structures"]
+        ],
+    )
+    sweep = _table(
+        ["T_snap (N)", "robot on top step", "failing blocks", "solve ms"],
+        [
+            [
+                f"{r['t_snap_n']:g}",
+                "yes" if r["loaded"] else "no",
+                f"{r['failing']} of 6",
+                f"{r['solve_ms']:.1f}",
+            ]
+            for r in summary["staircase"]
+        ],
+    )
+    lego = _table(
+        ["StableLego structure", "authors' label", "ours", "agrees"],
+        [
+            [r["name"], r["label"], r["ours"], "yes" if r["agrees"] else "NO"]
+            for r in summary["stablelego"]
+        ],
+    )
+    agree = sum(r["agrees"] for r in summary["stablelego"])
     path.write_text(
         "<!doctype html><meta charset='utf-8'><title>LatticeTwin demo</title>"
         "<style>body{font-family:sans-serif;max-width:1000px;margin:2em auto}"
         "td,th{padding:4px 10px;border-bottom:1px solid #ddd}</style>"
         "<h1>LatticeTwin demo</h1>"
         f"<p>A local site <code>{html.escape(summary['site'])}</code> on loopback; every "
-        "result below came back over a Zenoh query. The voxeliser counted "
-        f"{summary['voxeliser_requests_counted']:.0f} requests on its /metrics. "
+        "result below came back over a Zenoh query. The services counted "
+        f"{summary['requests_counted']:.0f} requests on their /metrics. "
         f"Whole run: {summary['seconds']:.1f} s.</p>"
-        "<h2>Voxelise (§2.1.1)</h2><table><tr><th>input</th><th>what</th><th>cells</th>"
-        "<th>grid</th><th>triangles</th><th>voxelise ms</th><th>round trip ms</th></tr>"
-        f"{rows}</table>{figures}"
+        f"<h2>Voxelise (§2.1.1)</h2>{runs}{figures}"
         "<h2>Benchmark structures (Table D.3)</h2>"
         "<p>Generated meshes, voxelised through the bus, against the table's voxel counts.</p>"
-        "<table><tr><th>structure</th><th>table</th><th>ours</th><th>error</th>"
-        f"<th>shape</th></tr>{suite_rows}</table>"
-        "<img src='structures.png' width='960'>"
+        f"{suite}<img src='structures.png' width='960'>"
+        "<h2>Stability (§3.1): the staircase of Figures 3.6 and 3.7</h2>"
+        "<p>Six 2x4 blocks, each overhanging the one below by half its length. Colour is the "
+        "per-block score of Algorithm 2, green to red; magenta: no admissible force "
+        f"assignment.</p>{sweep}<img src='staircase.png' width='960'>"
+        f"<h2>StableLego's labelled structures, LEGO model: {agree} of "
+        f"{len(summary['stablelego'])}</h2>{lego}"
     )
 
 
@@ -203,6 +324,15 @@ def summary_text(summary: dict[str, Any]) -> str:
         f"{len(summary['structures'])} benchmark structures voxelised; largest deviation from "
         f"Table D.3: {worst['name']} {worst['error']:+.1%}"
     )
+    bare = ", ".join(
+        f"{r['t_snap_n']:g} N: {r['failing']}" for r in summary["staircase"] if not r["loaded"]
+    )
+    loaded = ", ".join(
+        f"{r['t_snap_n']:g} N: {r['failing']}" for r in summary["staircase"] if r["loaded"]
+    )
+    lines.append(f"staircase failing blocks, bare: {bare}; robot on top: {loaded}")
+    agree = sum(r["agrees"] for r in summary["stablelego"])
+    lines.append(f"StableLego labels matched: {agree} of {len(summary['stablelego'])}")
     lines.append(f"whole run {summary['seconds']:.1f} s; report: {summary['report']}")
     return "\n".join(lines)
 

@@ -7,6 +7,7 @@ height; the three visible face directions get three shades so edges read without
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Final
 
@@ -16,6 +17,8 @@ from PIL import Image, ImageDraw, ImageFont
 
 VIEW_DIR: Final = np.array([1.0, -1.0, 1.0]) / np.sqrt(3.0)
 """Direction towards the viewer: visible faces are +x, -y and +z."""
+Colours = NDArray[np.floating]
+"""(n, 3) RGB per cell, 0..255."""
 SCREEN_RIGHT: Final = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
 SCREEN_UP: Final = np.cross(VIEW_DIR, SCREEN_RIGHT)
 MIN_OUTLINE_PX: Final[float] = 6.0
@@ -112,15 +115,17 @@ def save_cells_picture(path: Path, cells: NDArray[np.integer], title: str = "") 
 
 
 def contact_sheet(
-    items: list[tuple[NDArray[np.integer], str]],
+    items: Sequence[tuple[NDArray[np.integer], str] | tuple[NDArray[np.integer], str, Colours]],
     columns: int = 4,
     tile_px: tuple[int, int] = (480, 360),
 ) -> Image.Image:
-    """Several renders on one page, ``columns`` across, each titled."""
+    """Several renders on one page, ``columns`` across, each titled: (cells, title) or
+    (cells, title, per-cell colours)."""
     rows = max(1, -(-len(items) // columns))
     sheet = Image.new("RGB", (tile_px[0] * columns, tile_px[1] * rows), (255, 255, 255))
-    for i, (cells, title) in enumerate(items):
-        tile = render_cells(cells, title, size_px=tile_px)
+    for i, item in enumerate(items):
+        colours = item[2] if len(item) == 3 else None
+        tile = render_cells(item[0], item[1], size_px=tile_px, cell_colours=colours)
         sheet.paste(tile, ((i % columns) * tile_px[0], (i // columns) * tile_px[1]))
     return sheet
 

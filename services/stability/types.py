@@ -147,12 +147,21 @@ class StabilityReport:
 
 @dataclass(frozen=True)
 class StepVerdict:
+    """One prefix of a build: blocks 0..step placed. solve_s: the HiGHS run; update_s: adding
+    the block's rows and columns and changing the stance's row bounds; warm: the run started
+    from the previous step's basis and succeeded (no cold fallback); iterations: simplex
+    iterations of the run that gave the verdict; objective: its LP objective (equal to a cold
+    solve's of the same prefix)."""
+
     step: int
     block_id: str
     stable: bool
     failing: tuple[BlockVerdict, ...]
     solve_s: float
     warm: bool
+    update_s: float = 0.0
+    iterations: int = 0
+    objective: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,176 @@
+"""Stability oracle bench: cold solves, growth by one block, and certifying every prefix.
+
+Structures are running-bond walls (two cells thick, 2x4 blocks) and slabs (2x4x2 blocks) of
+100 to 10,000 voxels built from ``proto.catalog`` (``services.stability.examples``), each
+listed course by course, which is also its build order. For each: the cold ``analyse`` (model
+build and HiGHS dual simplex, seconds) and LP size; up to ``--certify-max`` voxels, ``certify``
+of every prefix, with the median and p95 milliseconds to add one block (rows, columns, stance
+bounds, warm solve) and the total. Then the targets of the brief (note §9), held or not.
+
+Run: ``.venv/bin/python bench/stability.py [--max-voxels N] [--certify-max N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Final
+
+import numpy as np
+
+from services.stability.certify import certify
+from services.stability.equilibrium import analyse
+from services.stability.examples import running_bond, voxels
+from services.stability.types import Block
+
+STRUCTURES: Final[tuple[tuple[str, Callable[[], list[Block]]], ...]] = (
+    ("wall 2x4", lambda: running_bond(12, 2, 4)),
+    ("slab 2x4x2", lambda: running_bond(10, 10, 1, "2x4x2")),
+    ("wall 2x4", lambda: running_bond(40, 2, 4)),
+    ("slab 2x4x2", lambda: running_bond(20, 10, 2, "2x4x2")),
+    ("wall 2x4", lambda: running_bond(50, 2, 10)),
+    ("slab 2x4", lambda: running_bond(20, 10, 5)),
+    ("slab 2x4x2", lambda: running_bond(30, 10, 5, "2x4x2")),
+    ("slab 2x4", lambda: running_bond(30, 10, 10)),
+    ("slab 2x4x2", lambda: running_bond(50, 20, 5, "2x4x2")),
+    ("slab 2x4", lambda: running_bond(50, 20, 10)),
+)
+"""Bench structures, about 100, 200, 400, 1,000, 3,000 and 10,000 voxels."""
+
+
+@dataclass(frozen=True)
+class Target:
+    """One budget of the brief: ``what`` at about ``voxels`` voxels must be <= ``limit``."""
+
+    what: str
+    voxels: int
+    limit: float
+    unit: str
+
+
+TARGETS: Final[tuple[Target, ...]] = (
+    Target("cold solve", 1_000, 0.3, "s"),
+    Target("cold solve", 3_000, 1.5, "s"),
+    Target("cold solve", 10_000, 15.0, "s"),
+    Target("add one block, median", 1_000, 5.0, "ms"),
+    Target("certify every prefix", 3_000, 10.0, "s"),
+)
+
+
+@dataclass
+class Row:
+    name: str
+    voxels: int
+    blocks: int
+    rows: int
+    cols: int
+    nonzeros: int
+    build_s: float
+    solve_s: float
+    cold_s: float
+    iterations: int
+    add_median_ms: float | None = None
+    add_p95_ms: float | None = None
+    certify_s: float | None = None
+    fallbacks: int | None = None
+
+
+def bench_one(name: str, blocks: list[Block], certify_max: int) -> Row:
+    t0 = time.perf_counter()
+    report = analyse(blocks)
+    cold_s = time.perf_counter() - t0
+    row = Row(
+        name,
+        voxels(blocks),
+        len(blocks),
+        report.lp.rows,
+        report.lp.cols,
+        report.lp.nonzeros,
+        report.build_s,
+        report.solve_s,
+        cold_s,
+        report.iterations,
+    )
+    if row.voxels <= certify_max:
+        t0 = time.perf_counter()
+        cert = certify(blocks)
+        row.certify_s = time.perf_counter() - t0
+        add_ms = np.array([(s.update_s + s.solve_s) * 1e3 for s in cert.steps[1:]])
+        row.add_median_ms = float(np.median(add_ms))
+        row.add_p95_ms = float(np.percentile(add_ms, 95))
+        row.fallbacks = cert.cold_fallbacks
+        if cert.all_stand != report.stable:
+            raise RuntimeError(f"{name}: certify and analyse disagree on the final state")
+    return row
+
+
+def _fmt(value: float | None, spec: str) -> str:
+    return "-" if value is None else format(value, spec)
+
+
+def print_table(rows: list[Row]) -> None:
+    print(
+        f"{'structure':<12} {'voxels':>6} {'blocks':>6} {'rows':>7} {'cols':>7} {'nnz':>8} "
+        f"{'build s':>8} {'solve s':>8} {'cold s':>8} {'iters':>6} "
+        f"{'add med ms':>10} {'add p95 ms':>10} {'certify s':>9} {'fallbk':>6}"
+    )
+    for r in rows:
+        print(
+            f"{r.name:<12} {r.voxels:>6} {r.blocks:>6} {r.rows:>7} {r.cols:>7} {r.nonzeros:>8} "
+            f"{r.build_s:>8.3f} {r.solve_s:>8.3f} {r.cold_s:>8.3f} {r.iterations:>6} "
+            f"{_fmt(r.add_median_ms, '10.2f')} {_fmt(r.add_p95_ms, '10.2f')} "
+            f"{_fmt(r.certify_s, '9.2f')} {_fmt(r.fallbacks and float(r.fallbacks), '6.0f')}"
+        )
+
+
+def _measure(target: Target, rows: list[Row]) -> tuple[Row, float] | None:
+    """The worst value among the largest bench structures near the target's size."""
+    near = [r for r in rows if r.voxels <= 1.1 * target.voxels]
+    if target.what == "cold solve":
+        pick = [(r, r.cold_s) for r in near]
+    elif target.what.startswith("add one block"):
+        pick = [(r, r.add_median_ms) for r in near if r.add_median_ms is not None]
+    else:
+        pick = [(r, r.certify_s) for r in near if r.certify_s is not None]
+    pick = [(r, v) for r, v in pick if v is not None and r.voxels >= 0.8 * target.voxels]
+    if not pick:
+        return None
+    size = max(r.voxels for r, _ in pick)
+    row, value = max((p for p in pick if p[0].voxels == size), key=lambda p: p[1])
+    return row, float(value)
+
+
+def print_targets(rows: list[Row]) -> None:
+    print()
+    for target in TARGETS:
+        found = _measure(target, rows)
+        label = f"{target.what} at {target.voxels:,} voxels <= {target.limit:g} {target.unit}"
+        if found is None:
+            print(f"  {label}: not measured")
+            continue
+        row, value = found
+        verdict = "holds" if value <= target.limit else "MISSED"
+        print(f"  {label}: {value:.3f} {target.unit} ({row.name}, {row.voxels} voxels) {verdict}")
+
+
+def main(max_voxels: int, certify_max: int) -> None:
+    rows = []
+    for name, build in STRUCTURES:
+        blocks = build()
+        if voxels(blocks) > max_voxels:
+            continue
+        rows.append(bench_one(name, blocks, certify_max))
+        print(f"  measured {name}, {rows[-1].voxels} voxels", flush=True)
+    print()
+    print_table(rows)
+    print_targets(rows)
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--max-voxels", type=int, default=10_000)
+    parser.add_argument("--certify-max", type=int, default=3_200)
+    args = parser.parse_args()
+    main(args.max_voxels, args.certify_max)

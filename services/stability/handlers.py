@@ -1,0 +1,179 @@
+"""The stability service's procedures as plain functions: request message in, reply out.
+
+Translates between the contract (``proto.stability``) and the oracle's own types
+(``services.stability.types``); no Zenoh here, ``service.py`` wires these to the bus.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from proto import codec
+from proto.catalog import BlockNameError, block
+from proto.messages import Structure
+from proto.stability import (
+    AnalyseReply,
+    AnalyseRequest,
+    BlockVerdict,
+    CertifyReply,
+    CertifyRequest,
+    ConnectionUse,
+    LoadMapReply,
+    LoadMapRequest,
+    Robot,
+    SolveSettings,
+    StepVerdict,
+    StructureInput,
+)
+from proto.errors import DecodeError
+from services.stability import types as t
+from services.stability.certify import certify
+from services.stability.equilibrium import analyse
+from services.stability.errors import StructureError, UnknownBlockTypeError
+from services.stability.formats import read_brickgpt, read_stablelego
+from services.stability.loadmap import load_map
+
+
+def blocks_from_structure(structure: Structure) -> list[t.Block]:
+    """Our own structure document: each catalog placement becomes a block of cells."""
+    if not structure.blocks:
+        raise StructureError(
+            f"structure {structure.name!r} has cells but no block placements: pattern it first",
+            field="structure.document",
+        )
+    blocks: list[t.Block] = []
+    for i, placement in enumerate(structure.blocks):
+        try:
+            shape = block(placement.block)
+        except BlockNameError as exc:
+            raise UnknownBlockTypeError(
+                f"placement {i}: {exc}", field=f"structure.document.blocks.{i}.block"
+            ) from exc
+        cells = shape.rotated(placement.yaw_quarter_turns) + np.array(placement.anchor)
+        blocks.append(t.Block(block_id=f"{i}:{placement.block}", cells=cells))
+    return blocks
+
+
+def blocks_of(structure: StructureInput) -> list[t.Block]:
+    """The blocks a request names, read from whichever form it came in."""
+    if structure.blocks is not None:
+        return [
+            t.Block(b.block_id, np.asarray(b.cells, dtype=np.int64).reshape(-1, 3), b.mass_kg)
+            for b in structure.blocks
+        ]
+    assert structure.document is not None  # the message's validator guarantees a source
+    if structure.format == "stablelego":
+        return read_stablelego(structure.document)
+    if structure.format == "brickgpt":
+        return read_brickgpt(structure.document)
+    try:
+        doc = codec.decode(structure.document.encode(), Structure, codec.JSON)
+    except DecodeError as exc:
+        raise StructureError(
+            f"not a lattice structure document: {exc.error.message}", field="structure.document"
+        ) from exc
+    return blocks_from_structure(doc)
+
+
+def _robots(robots: list[Robot]) -> tuple[t.RobotStance, ...]:
+    return tuple(
+        t.RobotStance(
+            feet_cells=(
+                np.asarray(r.feet[0], dtype=np.int64).reshape(-1, 3),
+                np.asarray(r.feet[1], dtype=np.int64).reshape(-1, 3),
+            ),
+            com_m=r.com_m,
+            mass_kg=r.mass_kg,
+        )
+        for r in robots
+    )
+
+
+def _settings(s: SolveSettings) -> t.StabilitySettings:
+    return t.StabilitySettings(t_snap_n=s.t_snap_n, c_max_n=s.c_max_n, model=s.model)
+
+
+def _verdict(v: t.BlockVerdict, cells: dict[str, np.ndarray]) -> BlockVerdict:
+    return BlockVerdict(
+        block_id=v.block_id,
+        status=v.status,
+        score=v.score,
+        residual_n=v.residual_n,
+        max_tension_n=v.max_tension_n,
+        compression_n=v.compression_n,
+        cells=cells[v.block_id].astype(np.int32),
+    )
+
+
+def handle_analyse(request: AnalyseRequest) -> AnalyseReply:
+    """One assembly state: verdict per block and per connection."""
+    blocks = blocks_of(request.structure)
+    loads = tuple(t.PointLoad(cell=ld.cell, force_n=ld.force_n) for ld in request.loads)
+    report = analyse(blocks, _robots(request.robots), loads, _settings(request.settings))
+    cells = {b.block_id: b.cells for b in blocks}
+    return AnalyseReply(
+        stable=report.stable,
+        failing=[v.block_id for v in report.failing],
+        blocks=[_verdict(v, cells) for v in report.blocks],
+        connections=[
+            ConnectionUse(
+                block_id=c.block_id,
+                other=c.other,
+                kind=c.kind,
+                axis=c.axis,
+                used_n=c.used_n,
+                capacity_n=c.capacity_n,
+                utilisation=c.utilisation,
+            )
+            for c in report.connections
+        ],
+        objective=report.objective,
+        solve_s=report.solve_s,
+        build_s=report.build_s,
+        rows=report.lp.rows,
+        cols=report.lp.cols,
+        nonzeros=report.lp.nonzeros,
+        iterations=report.iterations,
+        solver_status=report.solver_status,
+    )
+
+
+def handle_certify(request: CertifyRequest) -> CertifyReply:
+    """Every prefix of the build placing the blocks in the given order."""
+    blocks = blocks_of(request.structure)
+    if request.stances and len(request.stances) != len(blocks):
+        raise StructureError(
+            f"stances name {len(request.stances)} steps for {len(blocks)} blocks",
+            field="stances",
+        )
+    stances = [_robots(step) for step in request.stances] or [() for _ in blocks]
+    report = certify(blocks, stances, _settings(request.settings))
+    cells = {b.block_id: b.cells for b in blocks}
+    return CertifyReply(
+        all_stand=report.all_stand,
+        first_failing_step=report.first_failing_step,
+        first_failing=[_verdict(v, cells) for v in report.first_failing],
+        steps=[
+            StepVerdict(
+                step=s.step,
+                block_id=s.block_id,
+                stable=s.stable,
+                failing=[v.block_id for v in s.failing],
+                solve_s=s.solve_s,
+                warm=s.warm,
+            )
+            for s in report.steps
+        ],
+        total_s=report.total_s,
+        cold_fallbacks=report.cold_fallbacks,
+    )
+
+
+def handle_load_map(request: LoadMapRequest) -> LoadMapReply:
+    """The largest point load each walkable top cell admits."""
+    result = load_map(blocks_of(request.structure), _settings(request.settings))
+    return LoadMapReply(
+        cells=result.cells.astype(np.int32),
+        max_load_n=result.max_load_n.astype(np.float64),
+        solve_s=result.solve_s,
+    )

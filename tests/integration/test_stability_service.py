@@ -1,0 +1,132 @@
+"""The stability service as a real process: analyse, certify and load_map through Zenoh."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from deploy.site import Site
+from proto import codec
+from proto.client import Client, connect
+from proto.errors import RemoteError
+from proto.messages import BlockPlacement, Structure, VoxelGrid
+from proto.stability import (
+    ANALYSE,
+    CERTIFY,
+    LOAD_MAP,
+    AnalyseRequest,
+    BlockCells,
+    CertifyRequest,
+    Load,
+    LoadMapRequest,
+    SolveSettings,
+    StructureInput,
+)
+from tests.support import free_port
+
+pytestmark = pytest.mark.integration
+
+SITE = "stab"
+
+
+@pytest.fixture(scope="module")
+def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Client]:
+    logs = tmp_path_factory.mktemp("logs")
+    with (
+        Site(
+            name=SITE,
+            listen=(f"tcp/127.0.0.1:{free_port()}",),
+            services=["stability"],
+            log_dir=logs,
+        ) as site,
+        connect(site=SITE, endpoint=site.endpoint, timeout_s=120) as c,
+    ):
+        yield c
+
+
+def _column(height: int) -> list[BlockCells]:
+    """2x2 blocks stacked straight up."""
+    base = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]])
+    return [BlockCells(block_id=f"c{k}", cells=base + [0, 0, k]) for k in range(height)]
+
+
+def test_stablelego_structures_get_their_labels(client: Client, shared_dir: Path) -> None:
+    peers = shared_dir / "peers" / "stablelego"
+    labels = json.loads((peers / "labels.json").read_text())
+    for name, entry in labels.items():
+        reply = client.call(
+            ANALYSE,
+            AnalyseRequest(
+                structure=StructureInput(document=(peers / name).read_text(), format="stablelego"),
+                settings=SolveSettings(model="lego"),
+            ),
+        )
+        assert reply.stable == entry["label"].startswith("stable"), name
+
+
+def test_lattice_document_and_robot_load(client: Client) -> None:
+    structure = Structure(
+        name="column",
+        grid=VoxelGrid(
+            origin_m=(0, 0, 0),
+            pitch_m=0.075,
+            shape=(2, 4, 3),
+            cells=np.zeros((0, 3), dtype=np.int32),
+        ),
+        blocks=[
+            BlockPlacement(block="2x4", yaw_quarter_turns=0, anchor=(0, 0, k)) for k in range(3)
+        ],
+    )
+    document = codec.encode(structure, codec.JSON).decode()
+    reply = client.call(
+        ANALYSE, AnalyseRequest(structure=StructureInput(document=document, format="lattice"))
+    )
+    assert reply.stable and len(reply.blocks) == 3 and reply.rows > 0
+    loaded = client.call(
+        ANALYSE,
+        AnalyseRequest(
+            structure=StructureInput(document=document, format="lattice"),
+            loads=[Load(cell=(0, 0, 2), force_n=44.1)],
+        ),
+    )
+    assert loaded.stable  # straight down a column: pure compression
+
+
+def test_certify_and_load_map(client: Client) -> None:
+    blocks = _column(4)
+    certified = client.call(CERTIFY, CertifyRequest(structure=StructureInput(blocks=blocks)))
+    assert certified.all_stand and len(certified.steps) == 4
+    floating = [*blocks, BlockCells(block_id="float", cells=np.array([[5, 5, 3], [6, 5, 3]]))]
+    failed = client.call(CERTIFY, CertifyRequest(structure=StructureInput(blocks=floating)))
+    assert not failed.all_stand and failed.first_failing_step == 4
+    assert failed.first_failing[0].block_id == "float"
+    loads = client.call(LOAD_MAP, LoadMapRequest(structure=StructureInput(blocks=blocks)))
+    assert loads.cells.shape[0] == loads.max_load_n.shape[0] == 4
+    assert np.all(loads.max_load_n > 0)
+
+
+def test_bad_input_names_the_offending_item(client: Client) -> None:
+    overlap = [*_column(2), BlockCells(block_id="dup", cells=np.array([[0, 0, 1]]))]
+    with pytest.raises(RemoteError) as bad:
+        client.call(ANALYSE, AnalyseRequest(structure=StructureInput(blocks=overlap)))
+    assert "dup" in bad.value.error.message
+    below = [BlockCells(block_id="deep", cells=np.array([[0, 0, -1]]))]
+    with pytest.raises(RemoteError) as outside:
+        client.call(ANALYSE, AnalyseRequest(structure=StructureInput(blocks=below)))
+    assert "deep" in outside.value.error.message
+    with pytest.raises(RemoteError) as unknown:
+        client.call(
+            ANALYSE,
+            AnalyseRequest(
+                structure=StructureInput(document="9x9 (0,0,0)\n", format="brickgpt"),
+                settings=SolveSettings(model="lego"),
+            ),
+        )
+    assert unknown.value.error.code
+    assert client.call(
+        ANALYSE, AnalyseRequest(structure=StructureInput(blocks=_column(1)))
+    ).stable  # still serving
