@@ -10,6 +10,7 @@ import numpy as np
 
 from proto import codec
 from proto.catalog import BlockNameError, block
+from proto.errors import DecodeError
 from proto.messages import Structure
 from proto.stability import (
     AnalyseReply,
@@ -25,7 +26,6 @@ from proto.stability import (
     StepVerdict,
     StructureInput,
 )
-from proto.errors import DecodeError
 from services.stability import types as t
 from services.stability.certify import certify
 from services.stability.equilibrium import analyse
