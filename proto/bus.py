@@ -222,49 +222,47 @@ class ServiceRuntime:
         labels = {"service": self.service, "procedure": name}
         t0 = time.perf_counter()
         self.metrics.in_flight.labels(service=self.service).inc()
-        outcome, code = "ok", ""
         with query:
             fmt = codec.wire_format(str(query.encoding) if query.encoding is not None else None)
-            try:
-                payload = query.payload.to_bytes() if query.payload is not None else b""
-                if not payload and served.procedure.request_type is Empty:
-                    payload = codec.encode(Empty())
-                request = codec.decode(payload, served.procedure.request_type, fmt)
-                reply = served.handler(request)
-                query.reply(key, codec.encode(reply, fmt), encoding=zenoh.Encoding(fmt))
-            except DecodeError as exc:
-                outcome, code = "error", exc.error.code
-                self._reply_err(query, exc.error, fmt)
-            except ServiceError as exc:
-                outcome, code = "error", exc.code
-                self._reply_err(
-                    query, ErrorReply(code=exc.code, message=exc.message, field=exc.field), fmt
-                )
-            except Exception as exc:  # a bug must not take the service down
-                outcome, code = "error", "internal"
-                logger().exception("rpc_internal_error", procedure=name)
-                self._reply_err(
-                    query,
-                    ErrorReply(code="internal", message=f"{type(exc).__name__}: {exc}"),
-                    fmt,
-                )
-        duration_s = time.perf_counter() - t0
-        self.metrics.in_flight.labels(service=self.service).dec()
-        self.metrics.requests.labels(outcome=outcome, **labels).inc()
-        self.metrics.latency.labels(**labels).observe(duration_s)
-        if outcome == "error":
-            self.metrics.errors.labels(code=code, **labels).inc()
-        logger().info(
-            "rpc",
-            procedure=name,
-            outcome=outcome,
-            code=code or None,
-            duration_ms=round(duration_s * 1e3, 3),
-        )
+            body, error = self._answer(served, query, fmt)
+            # Count before replying: a caller that reads /metrics after its reply sees its call.
+            duration_s = time.perf_counter() - t0
+            outcome = "ok" if error is None else "error"
+            self.metrics.in_flight.labels(service=self.service).dec()
+            self.metrics.requests.labels(outcome=outcome, **labels).inc()
+            self.metrics.latency.labels(**labels).observe(duration_s)
+            if error is not None:
+                self.metrics.errors.labels(code=error.code, **labels).inc()
+            logger().info(
+                "rpc",
+                procedure=name,
+                outcome=outcome,
+                code=None if error is None else error.code,
+                duration_ms=round(duration_s * 1e3, 3),
+            )
+            if error is None:
+                query.reply(key, body, encoding=zenoh.Encoding(fmt))
+            else:
+                error = error.model_copy(update={"service": self.service})
+                query.reply_err(codec.encode(error, fmt), encoding=zenoh.Encoding(fmt))
 
-    def _reply_err(self, query: zenoh.Query, error: ErrorReply, fmt: codec.WireFormat) -> None:
-        error = error.model_copy(update={"service": self.service})
-        query.reply_err(codec.encode(error, fmt), encoding=zenoh.Encoding(fmt))
+    def _answer(
+        self, served: _Served, query: zenoh.Query, fmt: codec.WireFormat
+    ) -> tuple[bytes, ErrorReply | None]:
+        """Decode, handle, encode: the reply's bytes, or the structured error to send."""
+        try:
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            if not payload and served.procedure.request_type is Empty:
+                payload = codec.encode(Empty())
+            request = codec.decode(payload, served.procedure.request_type, fmt)
+            return codec.encode(served.handler(request), fmt), None
+        except DecodeError as exc:
+            return b"", exc.error
+        except ServiceError as exc:
+            return b"", ErrorReply(code=exc.code, message=exc.message, field=exc.field)
+        except Exception as exc:  # a bug must not take the service down
+            logger().exception("rpc_internal_error", procedure=served.procedure.name)
+            return b"", ErrorReply(code="internal", message=f"{type(exc).__name__}: {exc}")
 
 
 @contextmanager

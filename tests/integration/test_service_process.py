@@ -40,9 +40,11 @@ def test_signal_stops_the_service_and_its_token_goes(router_endpoint: str, sig: 
                 keys.alive_all("sig"), on_change, history=True
             )
             deadline = time.monotonic() + 30
-            while not live_services(session, "sig", 0.5) and time.monotonic() < deadline:
+            found = live_services(session, "sig", 0.5)
+            while not found and time.monotonic() < deadline and proc.poll() is None:
                 time.sleep(0.1)
-            assert live_services(session, "sig", 0.5), "the service never announced itself"
+                found = live_services(session, "sig", 0.5)
+            assert found, f"the service never announced itself (exit code {proc.poll()})"
             proc.send_signal(sig)
             assert proc.wait(10) == 0
             assert gone.wait(5), "the liveliness token outlived the process"
