@@ -19,14 +19,19 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
 
 from services.stability.equilibrium import Problem, prepare_indexed
 from services.stability.errors import BadLoadError, SolverFailedError
-from services.stability.highs import KHIGHS_INF, PRIMAL_SIMPLEX, Solution, new_highs, run
+from services.stability.highs import (
+    KHIGHS_INF,
+    PRIMAL_SIMPLEX,
+    Solution,
+    new_highs,
+    run_warm_then_cold,
+)
 from services.stability.loads import CellLoads, robot_loads
 from services.stability.model import checked_model
 from services.stability.structure import index_blocks
@@ -130,19 +135,16 @@ class GrowingLp:
         self.step = s
 
     def solve(self) -> tuple[Solution, bool]:
-        """Re-solve from the current basis; on failure clear it and solve cold. Returns the
-        solution and whether the warm run succeeded."""
-        warm = run(self.highs)
-        if warm.optimal:
-            return warm, True
-        self.cold_fallbacks += 1
-        self.highs.clearSolver()
-        cold = run(self.highs)
-        if not cold.optimal:
+        """Re-solve from the current basis under the warm iteration cap; on failure clear it
+        and solve cold. Returns the solution and whether the warm run sufficed."""
+        solution, warm = run_warm_then_cold(self.highs, self.n_row, self.n_col)
+        if not warm:
+            self.cold_fallbacks += 1
+        if not solution.optimal:
             raise SolverFailedError(
-                f"HiGHS ended with status {cold.status!r} at build step {self.step}"
+                f"HiGHS ended with status {solution.status!r} at build step {self.step}"
             )
-        return replace(cold, solve_s=warm.solve_s + cold.solve_s), False
+        return solution, warm
 
 
 def _clip(values: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -9,7 +9,7 @@ scheduler with the first instance and a later, different ``threads`` makes ``run
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Final, Protocol, cast
 
 import highspy
@@ -42,6 +42,24 @@ PRESOLVE_MIN_COLS: Final[int] = 20_000
 5.7 ms at 96, 48 vs 63 ms at a 1,000-voxel slab), on is faster from ~3,000 voxels (0.40 vs
 0.53 s at 33k columns, 2.1 vs 4.5 s at 10,000 voxels / 111k columns); the field note saw the
 same split between stable and failing structures (§7.3)."""
+
+
+WARM_ITERATIONS_PER_ROW: Final[float] = 1.0
+"""Iteration cap of a warm re-solve, per row of the model: cold dual-simplex solves of these
+LPs take 0.25-0.35 iterations per row (bench/stability.py), so a warm run past one per row has
+cost more than several cold solves and is stopped and redone cold (note §7.4: "cap the
+iterations and fall back to a cold solve")."""
+
+WARM_ITERATIONS_MIN: Final[int] = 1_000
+"""Floor of the warm iteration cap, for small models."""
+
+NO_ITERATION_LIMIT: Final[int] = 2_147_483_647
+"""HiGHS's default ``simplex_iteration_limit`` (kHighsIInf): no cap."""
+
+
+def warm_iteration_cap(n_row: int) -> int:
+    """The simplex iteration cap of a warm re-solve of a model with ``n_row`` rows."""
+    return max(WARM_ITERATIONS_MIN, int(WARM_ITERATIONS_PER_ROW * n_row))
 
 
 def cold_presolve(n_col: int) -> str:
@@ -145,3 +163,19 @@ def run(h: HighsModel) -> Solution:
         iterations=int(info.simplex_iteration_count),
         solve_s=solve_s,
     )
+
+
+def run_warm_then_cold(h: HighsModel, n_row: int, n_col: int) -> tuple[Solution, bool]:
+    """Re-solve ``h`` from its basis under the warm iteration cap; if that does not reach an
+    optimum, drop the basis and solve cold (presolve by size). Returns the solution (its
+    ``solve_s`` the sum of both runs) and whether the warm run sufficed."""
+    h.setOptionValue("simplex_iteration_limit", warm_iteration_cap(n_row))
+    warm = run(h)
+    h.setOptionValue("simplex_iteration_limit", NO_ITERATION_LIMIT)
+    if warm.optimal:
+        return warm, True
+    h.clearSolver()
+    h.setOptionValue("presolve", cold_presolve(n_col))
+    cold = run(h)
+    h.setOptionValue("presolve", PRESOLVE)
+    return replace(cold, solve_s=warm.solve_s + cold.solve_s), False

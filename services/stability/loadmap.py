@@ -41,7 +41,7 @@ from proto.lattice import GRAVITY_M_PER_S2, LATERAL_BOUND_N, STRICT_CAPACITY_EPS
 from services.stability.assemble import ROWS_PER_BLOCK
 from services.stability.equilibrium import Problem, prepare
 from services.stability.errors import SolverFailedError
-from services.stability.highs import KHIGHS_INF, new_highs
+from services.stability.highs import KHIGHS_INF, new_highs, run, run_warm_then_cold
 from services.stability.loads import foot_split
 from services.stability.model import checked_model
 from services.stability.types import Block, LoadMap, RobotStance, StabilitySettings
@@ -93,7 +93,10 @@ def load_map(
     lower = np.concatenate([lp.col_lower, np.zeros(n_top)])
     upper = np.concatenate([col_upper, np.zeros(n_top)])
 
-    h = new_highs()
+    # the bare state with the residuals fixed at 0 is a pure feasibility problem, on which the
+    # dual simplex without presolve can stall (measured: > 2 min on a 1,000-voxel wall, 0.12 s
+    # with presolve): the first solve presolves, the per-cell ones re-solve from its basis
+    h = new_highs("on")
     status = h.passModel(
         n_col,
         matrix.shape[0],
@@ -113,36 +116,37 @@ def load_map(
     )
     if status != highspy.HighsStatus.kOk:
         raise SolverFailedError(f"HiGHS refused the load-map model ({status})")
-    h.run()
-    stands = h.getModelStatus() == highspy.HighsModelStatus.kOptimal
+    bare = run(h)
+    if not bare.optimal and h.getModelStatus() != highspy.HighsModelStatus.kInfeasible:
+        raise SolverFailedError(f"the load map's bare state ended {bare.status!r}")
+    h.setOptionValue("presolve", "off")
     max_load = np.zeros(n_top)
-    iterations = int(h.getInfo().simplex_iteration_count)
-    if stands:
+    iterations, fallbacks = bare.iterations, 0
+    if bare.optimal:
         for k in range(n_top):
             col = lp.n_col + k
             h.changeColBounds(col, 0.0, LOAD_MAP_CAP_N)
-            h.run()
-            if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
-                h.clearSolver()
-                h.run()
-            if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+            solution, warm = run_warm_then_cold(h, matrix.shape[0], n_col)
+            fallbacks += not warm
+            if not solution.optimal:
                 raise SolverFailedError(
                     f"limit-load LP for cell {tuple(int(v) for v in cells[k])} ended "
-                    f"{h.modelStatusToString(h.getModelStatus())!r}"
+                    f"{solution.status!r}"
                 )
-            max_load[k] = max(0.0, -float(h.getInfo().objective_function_value))
-            iterations += int(h.getInfo().simplex_iteration_count)
+            max_load[k] = max(0.0, -solution.objective)
+            iterations += solution.iterations
             h.changeColBounds(col, 0.0, 0.0)
     return LoadMap(
         cells=cells,
         max_load_n=max_load,
         solve_s=time.perf_counter() - t0,
         extra={
-            "state_stands": float(stands),
+            "state_stands": float(bare.optimal),
             "pitch_m": model.pitch_m,
             "layer_height_m": model.layer_height_m,
             "cap_n": LOAD_MAP_CAP_N,
             "iterations": float(iterations),
+            "cold_fallbacks": float(fallbacks),
         },
     )
 

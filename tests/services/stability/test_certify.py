@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from proto.lattice import SNAP_FIT_FRESH_N
-from services.stability import certify as certify_module
+from services.stability import highs as highs_module
 from services.stability.certify import certify
 from services.stability.equilibrium import analyse
 from services.stability.examples import cantilever, place, running_bond, stack, staircase
@@ -42,7 +42,7 @@ def _leaning_wall(length: int, courses: int, lean: int) -> list[Block]:
     """A running-bond wall whose every course is shifted ``lean`` cells further along +x than
     the one below: it overhangs more with height and fails partway up."""
     return [
-        Block(b.block_id, np.asarray(b.cells) + [lean * int(np.asarray(b.cells)[0, 2]), 0, 0])
+        Block(b.block_id, b.cells + np.array([lean * int(b.cells[0, 2]), 0, 0], dtype=np.int64))
         for b in running_bond(length, 2, courses)
     ]
 
@@ -110,7 +110,7 @@ def test_growth_is_warm() -> None:
 def test_a_failed_warm_run_falls_back_to_a_cold_one(monkeypatch: pytest.MonkeyPatch) -> None:
     """Every warm run is made to come back unsolved; each step is then solved cold, counted,
     and the verdicts are unchanged."""
-    real_run = certify_module.run
+    real_run = highs_module.run
     calls = {"n": 0}
 
     def flaky(h: HighsModel) -> Solution:
@@ -120,12 +120,12 @@ def test_a_failed_warm_run_falls_back_to_a_cold_one(monkeypatch: pytest.MonkeyPa
             return replace(solution, optimal=False, status="Iteration limit reached")
         return solution
 
-    monkeypatch.setattr(certify_module, "run", flaky)
+    monkeypatch.setattr(highs_module, "run", flaky)
     blocks = staircase()
     report = certify(blocks, settings=StabilitySettings(t_snap_n=20.0))
     assert report.cold_fallbacks == len(blocks)
     assert not any(step.warm for step in report.steps)
-    monkeypatch.setattr(certify_module, "run", real_run)
+    monkeypatch.setattr(highs_module, "run", real_run)
     again = certify(blocks, settings=StabilitySettings(t_snap_n=20.0))
     assert [s.stable for s in report.steps] == [s.stable for s in again.steps]
     assert again.cold_fallbacks == 0
