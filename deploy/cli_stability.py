@@ -83,19 +83,29 @@ def cmd_analyse(args: argparse.Namespace) -> None:
     stem = Path(args.target).stem
     failing = ", ".join(f"{v.block_id} ({v.status})" for v in reply.blocks if v.status != "stable")
     human = (
-        f"{stem}: {'STABLE' if reply.stable else 'UNSTABLE'} at T_snap {args.snap:g} N "
-        f"({args.model} model), {len(reply.blocks)} blocks, {len(reply.failing)} failing"
+        f"{stem}: {'STABLE' if reply.stable else 'UNSTABLE'} "
+        f"({_capacity(args.model, args.snap)}), "
+        f"{len(reply.blocks)} blocks, {len(reply.failing)} failing"
         + (f": {failing}" if failing else "")
         + f"; LP {reply.rows} rows x {reply.cols} cols, solved in {reply.solve_s * 1e3:.1f} ms"
     )
     if args.out is not None:
-        picture = save_verdict_picture(reply, args.out / f"{stem}.stability.png", stem, args.snap)
+        picture = save_verdict_picture(
+            reply, args.out / f"{stem}.stability.png", stem, _capacity(args.model, args.snap)
+        )
         result["files"] = {"picture": str(picture)}
         human += f"\n  wrote {picture}"
     emit(args, result, human)
 
 
-def save_verdict_picture(reply: AnalyseReply, path: Path, title: str, t_snap_n: float) -> Path:
+def _capacity(model: str, t_snap_n: float) -> str:
+    """The capacity a verdict was reached at, as a reader would quote it."""
+    if model == "lego":
+        return "LEGO knobs, StableLego's 100 gf per contact"
+    return f"T_snap {t_snap_n:g} N"
+
+
+def save_verdict_picture(reply: AnalyseReply, path: Path, title: str, capacity: str) -> Path:
     """The structure coloured by per-block score, magenta where a block fails."""
     sizes = [len(v.cells) for v in reply.blocks]
     cells = np.concatenate([v.cells for v in reply.blocks] or [np.zeros((0, 3), np.int32)])
@@ -104,7 +114,7 @@ def save_verdict_picture(reply: AnalyseReply, path: Path, title: str, t_snap_n: 
     verdict = "stable" if reply.stable else f"{len(reply.failing)} of {len(reply.blocks)} fail"
     path.parent.mkdir(parents=True, exist_ok=True)
     render_cells(
-        cells, f"{title}: {verdict} at {t_snap_n:g} N", cell_colours=score_colours(scores, failing)
+        cells, f"{title}: {verdict} ({capacity})", cell_colours=score_colours(scores, failing)
     ).save(path, format="PNG", optimize=True)
     return path
 

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from deploy.cli import main as cli_main
 from deploy.site import Site
 from proto import codec
 from proto.client import Client, connect
@@ -34,17 +35,16 @@ SITE = "stab"
 
 
 @pytest.fixture(scope="module")
-def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Client]:
+def site(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Site]:
     logs = tmp_path_factory.mktemp("logs")
-    with (
-        Site(
-            name=SITE,
-            listen=(f"tcp/127.0.0.1:{free_port()}",),
-            services=["stability"],
-            log_dir=logs,
-        ) as site,
-        connect(site=SITE, endpoint=site.endpoint, timeout_s=120) as c,
-    ):
+    listen = (f"tcp/127.0.0.1:{free_port()}",)
+    with Site(name=SITE, listen=listen, services=["stability"], log_dir=logs) as running:
+        yield running
+
+
+@pytest.fixture(scope="module")
+def client(site: Site) -> Iterator[Client]:
+    with connect(site=SITE, endpoint=site.endpoint, timeout_s=120) as c:
         yield c
 
 
@@ -130,3 +130,23 @@ def test_bad_input_names_the_offending_item(client: Client) -> None:
     assert client.call(
         ANALYSE, AnalyseRequest(structure=StructureInput(blocks=_column(1)))
     ).stable  # still serving
+
+
+def test_cli_analyse_reads_stablelego_and_brickgpt(
+    site: Site, shared_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    common = ["--site", SITE, "--connect", site.endpoint, "--json"]
+    stair = shared_dir / "peers" / "stablelego" / "stair_20.json"
+    assert (
+        cli_main(["analyse", str(stair), "--model", "lego", "--out", str(tmp_path), *common]) == 0
+    )
+    result = json.loads(capsys.readouterr().out)
+    assert result["stable"] is False and result["failing"]
+    assert {"block_id", "status", "score"} <= set(result["blocks"][0])
+    assert Path(result["files"]["picture"]).stat().st_size > 1000
+    bricks = tmp_path / "tower.txt"
+    bricks.write_text("2x4 (0,0,0)\n2x4 (0,0,1)\n2x4 (0,0,2)\n")
+    assert cli_main(["analyse", str(bricks), "--model", "lego", *common]) == 0
+    assert json.loads(capsys.readouterr().out)["stable"] is True
+    assert cli_main(["analyse", str(bricks), "--robot", "0,0,2:0,2,2", *common]) == 0
+    assert len(json.loads(capsys.readouterr().out)["blocks"]) == 3
