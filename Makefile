@@ -31,6 +31,7 @@ check: lint types test
 bench: $(STAMP)
 	$(BIN)/python bench/voxelise.py
 	$(BIN)/python bench/bus.py
+	$(BIN)/python bench/stability.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache

@@ -24,6 +24,9 @@ from services.stability.certify import certify
 from services.stability.equilibrium import analyse
 from services.stability.examples import running_bond, voxels
 from services.stability.types import Block
+from services.voxeliser.structures import STRUCTURES as STRUCTURE_SPECS
+from services.voxeliser.structures import structure_mesh
+from services.voxeliser.voxelise import voxelise
 
 STRUCTURES: Final[tuple[tuple[str, Callable[[], list[Block]]], ...]] = (
     ("wall 2x4", lambda: running_bond(12, 2, 4)),
@@ -155,6 +158,46 @@ def print_targets(rows: list[Row]) -> None:
         print(f"  {label}: {value:.3f} {target.unit} ({row.name}, {row.voxels} voxels) {verdict}")
 
 
+def benchmark_structures(max_voxels: int, agreement_max: int) -> None:
+    """Table D.3's structures with every voxel its own one-cell block, layer by layer.
+
+    Until block patterns exist (the patterns issue) this is how a benchmark structure reaches
+    the oracle: the worst case for the LP (one block per voxel, no lateral ties, so spans and
+    overhangs fail and the solve has to localise the residual). Up to ``agreement_max`` voxels,
+    certify every prefix and check each against a cold solve.
+    """
+    print("Table D.3 structures as one-cell blocks (cold analyse; certify every prefix):")
+    print(
+        f"{'structure':<16}{'voxels':>7}{'rows':>8}{'cols':>8}{'nnz':>9}{'cold s':>8}"
+        f"{'failing':>8}{'certify s':>10}{'prefixes agree':>16}"
+    )
+    for spec in STRUCTURE_SPECS:
+        cells = voxelise(structure_mesh(spec.name)).cells.astype(np.int64)
+        if len(cells) > max_voxels:
+            print(f"{spec.name:<16}{len(cells):>7}  skipped (over --structures-max)")
+            continue
+        order = np.lexsort((cells[:, 1], cells[:, 0], cells[:, 2]))
+        blocks = [Block(f"v{i}", cells[i : i + 1]) for i in order]
+        t0 = time.perf_counter()
+        report = analyse(blocks)
+        cold_s = time.perf_counter() - t0
+        certify_s, agree = "-", "-"
+        if len(cells) <= agreement_max:
+            t0 = time.perf_counter()
+            steps = certify(blocks).steps
+            certify_s = f"{time.perf_counter() - t0:.2f}"
+            same = sum(
+                step.stable == analyse(blocks[: i + 1]).stable for i, step in enumerate(steps)
+            )
+            agree = f"{same}/{len(steps)}"
+        lp = report.lp
+        print(
+            f"{spec.name:<16}{len(cells):>7}{lp.rows:>8}{lp.cols:>8}{lp.nonzeros:>9}"
+            f"{cold_s:>8.2f}{len(report.failing):>8}{certify_s:>10}{agree:>16}",
+            flush=True,
+        )
+
+
 def main(max_voxels: int, certify_max: int) -> None:
     rows = []
     for name, build in STRUCTURES:
@@ -172,5 +215,19 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--max-voxels", type=int, default=10_000)
     parser.add_argument("--certify-max", type=int, default=3_200)
+    parser.add_argument(
+        "--structures-max",
+        type=int,
+        default=3_000,
+        help="largest Table D.3 structure to run (10,000 runs all; minutes)",
+    )
+    parser.add_argument(
+        "--agreement-max",
+        type=int,
+        default=900,
+        help="largest structure whose every prefix is checked cold",
+    )
     args = parser.parse_args()
     main(args.max_voxels, args.certify_max)
+    print()
+    benchmark_structures(args.structures_max, args.agreement_max)
