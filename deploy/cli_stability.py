@@ -80,6 +80,11 @@ def cmd_analyse(args: argparse.Namespace) -> None:
     assert isinstance(result, dict)
     for verdict in result["blocks"]:
         verdict.pop("cells")  # the picture has them; the JSON stays readable
+    result["failing"] = [
+        {"block_id": v["block_id"], "status": v["status"], "residual_n": v["residual_n"]}
+        for v in result["blocks"]
+        if v["status"] != "stable"
+    ]
     stem = Path(args.target).stem
     failing = ", ".join(f"{v.block_id} ({v.status})" for v in reply.blocks if v.status != "stable")
     human = (

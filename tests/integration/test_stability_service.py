@@ -141,7 +141,8 @@ def test_cli_analyse_reads_stablelego_and_brickgpt(
         cli_main(["analyse", str(stair), "--model", "lego", "--out", str(tmp_path), *common]) == 0
     )
     result = json.loads(capsys.readouterr().out)
-    assert result["stable"] is False and result["failing"]
+    assert result["stable"] is False
+    assert result["failing"][0]["status"] in ("residual", "snap_over_capacity")
     assert {"block_id", "status", "score"} <= set(result["blocks"][0])
     assert Path(result["files"]["picture"]).stat().st_size > 1000
     bricks = tmp_path / "tower.txt"
