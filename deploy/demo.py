@@ -43,7 +43,7 @@ from proto.stability import (
     StructureInput,
 )
 from proto.voxeliser import STRUCTURES, VOXELISE, VoxeliseReply, VoxeliseRequest
-from services.stability.examples import staircase, staircase_robot
+from services.stability.examples import STAIR_BLOCK, STAIR_STEPS, staircase, staircase_robot
 
 DEFAULT_STRUCTURE: Final[str] = "simple-bench"
 """The default benchmark structure: the smallest full benchmark of Table D.3."""
@@ -54,6 +54,11 @@ DEMO_MESH_SCALE: Final[float] = 0.23
 
 STAIRCASE_SWEEP_N: Final[tuple[float, ...]] = (4.0, 20.0, 40.0, 400.0)
 """The snap-fit capacities of Figures 3.6 and 3.7."""
+
+STAIRCASE_TEXT: Final[str] = (
+    f"{STAIR_STEPS} {STAIR_BLOCK} blocks, each one layer up and one cell out diagonally, so "
+    "every step hangs off one corner of the step below; the robot stands on the top step."
+)
 
 REPO_ROOT: Final[Path] = Path(__file__).resolve().parents[1]
 SHARED: Final[Path] = REPO_ROOT.parent / "shared"
@@ -303,9 +308,10 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
         "<p>Generated meshes, voxelised through the bus, against the table's voxel counts.</p>"
         f"{suite}<img src='structures.png' width='960'>"
         "<h2>Stability (§3.1): the staircase of Figures 3.6 and 3.7</h2>"
-        "<p>Six 2x4 blocks, each overhanging the one below by half its length. Colour is the "
-        "per-block score of Algorithm 2, green to red; magenta: no admissible force "
-        f"assignment.</p>{sweep}<img src='staircase.png' width='960'>"
+        f"<p>{html.escape(STAIRCASE_TEXT)} Colour is the per-block score of Algorithm 2, green "
+        "to red; magenta: no admissible force assignment. The thesis reports 5, 2, 0, 0 "
+        "failing blocks bare and 4 with the robot at 40 N.</p>"
+        f"{sweep}<img src='staircase.png' width='960'>"
         f"<h2>StableLego's labelled structures, LEGO model: {agree} of "
         f"{len(summary['stablelego'])}</h2>{lego}"
     )
