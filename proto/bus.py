@@ -13,6 +13,7 @@ Facts this module is built on (verified against eclipse-zenoh 1.10.2):
 
 from __future__ import annotations
 
+import importlib.metadata
 import json
 import os
 import signal
@@ -45,7 +46,8 @@ CLIENT_CONNECT_TIMEOUT_MS: Final[int] = 10_000
 HANDLER_THREADS: Final[int] = 4
 """Worker threads per service: handlers of one queryable would otherwise run one at a time."""
 
-VERSION: Final[str] = "0.1.0"
+VERSION: Final[str] = importlib.metadata.version("latticetwin")
+"""The installed package's version, as pyproject.toml names it."""
 
 
 @dataclass(frozen=True)
