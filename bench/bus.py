@@ -10,25 +10,18 @@ Service logs go to a temporary folder.
 from __future__ import annotations
 
 import argparse
-import socket
 import statistics
 import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
 
-from deploy.site import Site
+from deploy.site import Site, free_loopback_port
 from proto import codec
 from proto.client import Client, connect
 from proto.messages import Empty
 from proto.procedures import info
 from proto.voxeliser import VOXELISE, VoxeliseRequest
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _time(call: Callable[[], float], n: int) -> tuple[list[float], list[float]]:
@@ -55,7 +48,9 @@ def main() -> None:
     parser.add_argument("--calls", type=int, default=50)
     args = parser.parse_args()
     logs = Path(tempfile.mkdtemp(prefix="lt-bench-"))
-    with Site(name="bench", listen=(f"tcp/127.0.0.1:{_port()}",), log_dir=logs) as site:
+    with Site(
+        name="bench", listen=(f"tcp/127.0.0.1:{free_loopback_port()}",), log_dir=logs
+    ) as site:
         print(
             f"{'call':<34} {'median':>8} {'p90':>8} {'in service':>10}   (ms, {args.calls} calls)"
         )

@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import html
 import json
-import socket
 import sys
 import time
 import urllib.request
@@ -29,7 +28,7 @@ from tqdm import tqdm
 
 from deploy.cli_voxel import voxelise_summary, write_voxel_outputs
 from deploy.pictures import contact_sheet, score_colours
-from deploy.site import Site
+from deploy.site import Site, free_loopback_port
 from proto.client import Client, connect
 from proto.messages import Empty
 from proto.procedures import info
@@ -62,12 +61,6 @@ STAIRCASE_TEXT: Final[str] = (
 
 REPO_ROOT: Final[Path] = Path(__file__).resolve().parents[1]
 SHARED: Final[Path] = REPO_ROOT.parent / "shared"
-
-
-def _free_loopback_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _scrape_requests(port: int) -> float:
@@ -207,7 +200,7 @@ def run_demo(out: Path, progress: bool = True) -> dict[str, Any]:
     """Run the demo and write ``out/report.html``; returns the summary it also saves as JSON."""
     out.mkdir(parents=True, exist_ok=True)
     site = Site(
-        name="demo", listen=(f"tcp/127.0.0.1:{_free_loopback_port()}",), log_dir=out / "logs"
+        name="demo", listen=(f"tcp/127.0.0.1:{free_loopback_port()}",), log_dir=out / "logs"
     )
     bar = tqdm(total=4, desc="demo", unit="stage", file=sys.stderr, disable=not progress)
     t_start = time.perf_counter()
