@@ -20,6 +20,8 @@ from typing import Final
 
 import numpy as np
 
+from services.planner.patterns import blocks_of as pattern_blocks
+from services.planner.patterns import greedy_layers
 from services.stability.certify import certify
 from services.stability.equilibrium import analyse
 from services.stability.examples import running_bond, voxels
@@ -158,6 +160,37 @@ def print_targets(rows: list[Row]) -> None:
         print(f"  {label}: {value:.3f} {target.unit} ({row.name}, {row.voxels} voxels) {verdict}")
 
 
+def patterned_structures(certify_max: int) -> None:
+    """Table D.3's structures tiled by the planner's greedy layer-by-layer pattern: the block
+    layouts the oracle meets in practice (about 8 voxels a block). Cold analyse for all;
+    certify every prefix up to ``certify_max`` voxels, with the add-a-block median and p95."""
+    print("Table D.3 structures, greedy layer-by-layer blocks (cold analyse; certify):")
+    print(
+        f"{'structure':<16}{'voxels':>7}{'blocks':>7}{'rows':>7}{'cols':>8}{'cold s':>8}"
+        f"{'failing':>8}{'certify s':>10}{'add med ms':>11}{'add p95 ms':>11}"
+    )
+    for spec in STRUCTURE_SPECS:
+        cells = voxelise(structure_mesh(spec.name)).cells.astype(np.int64)
+        layout = greedy_layers(cells)
+        blocks = [Block(f"{i}:{name}", c) for i, (name, c) in enumerate(pattern_blocks(layout))]
+        t0 = time.perf_counter()
+        report = analyse(blocks)
+        cold_s = time.perf_counter() - t0
+        certify_s, med, p95 = "-", "-", "-"
+        if len(cells) <= certify_max:
+            t0 = time.perf_counter()
+            steps = certify(blocks).steps
+            certify_s = f"{time.perf_counter() - t0:.2f}"
+            adds = np.array([step.solve_s for step in steps]) * 1e3
+            med, p95 = f"{np.median(adds):.1f}", f"{np.percentile(adds, 95):.1f}"
+        print(
+            f"{spec.name:<16}{len(cells):>7}{len(blocks):>7}{report.lp.rows:>7}"
+            f"{report.lp.cols:>8}{cold_s:>8.2f}{len(report.failing):>8}{certify_s:>10}"
+            f"{med:>11}{p95:>11}",
+            flush=True,
+        )
+
+
 def benchmark_structures(max_voxels: int, agreement_max: int) -> None:
     """Table D.3's structures with every voxel its own one-cell block, layer by layer.
 
@@ -229,5 +262,7 @@ if __name__ == "__main__":
     )
     args = parser.parse_args()
     main(args.max_voxels, args.certify_max)
+    print()
+    patterned_structures(args.certify_max)
     print()
     benchmark_structures(args.structures_max, args.agreement_max)
