@@ -32,6 +32,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/voxelise.py
 	$(BIN)/python bench/bus.py
 	$(BIN)/python bench/stability.py
+	$(BIN)/python bench/patterns.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache

@@ -13,13 +13,14 @@ from __future__ import annotations
 
 import argparse
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Final
 
 import numpy as np
 from numpy.typing import NDArray
 
 from proto.lattice import SNAP_FIT_FRESH_N
+from services.evolver.supports import simple_columns, tree_supports
 from services.planner.patterns import PatternResult, blocks_of, greedy_layers, staggered_ilp
 from services.stability.equilibrium import analyse
 from services.stability.types import Block, StabilitySettings
@@ -69,6 +70,35 @@ def row(name: str, n_voxels: int, result: PatternResult) -> str:
     )
 
 
+def oracle(blocks: Sequence[tuple[str, NDArray[np.int64]]]) -> tuple[str, ...]:
+    """The supports' oracle: the real stability LP, in process (the service asks over the bus)."""
+    report = analyse(
+        [Block(block_id, cells) for block_id, cells in blocks],
+        settings=StabilitySettings(t_snap_n=T_SNAP_N),
+    )
+    return tuple(v.block_id for v in report.failing)
+
+
+SUPPORT_HEADER: Final[str] = (
+    f"{'structure':<16} {'voxels':>6} {'supports':<8} {'support':>8} {'% of struct':>11} "
+    f"{'iters':>5} {'time_s':>7} {'stable':>6}  reason"
+)
+
+
+def support_rows(name: str, layout: PatternResult) -> list[str]:
+    """Both support strategies on the greedy layout (the one that needs them)."""
+    blocks = [(b.block_id, b.cells) for b in stability_blocks(layout)]
+    rows = []
+    for mode, strategy in (("columns", simple_columns), ("tree", tree_supports)):
+        result = strategy(blocks, oracle)
+        rows.append(
+            f"{name:<16} {result.structure_voxels:>6} {mode:<8} {result.support_voxels:>8} "
+            f"{result.fraction:>11.1%} {result.iterations:>5} {result.seconds:>7.2f} "
+            f"{'yes' if result.stable else 'no':>6}  {result.reason}"
+        )
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0] if __doc__ else None)
     parser.add_argument("--time-limit", type=float, default=ILP_TIME_LIMIT_S)
@@ -82,10 +112,18 @@ def main() -> None:
     t0 = time.perf_counter()
     print(f"T_snap {T_SNAP_N:.0f} N, ILP time limit {limit:.0f} s", flush=True)
     print(HEADER, flush=True)
-    for name in str(args.structures).split(","):
+    names = str(args.structures).split(",")
+    for name in names:
         cells = voxelise(structure_mesh(name)).cells.astype(np.int64)
         for _, pattern in strategies:
             print(row(name, int(cells.shape[0]), pattern(cells)), flush=True)
+    print()
+    print("supports on the greedy layout (§3.2.1), same verdict:", flush=True)
+    print(SUPPORT_HEADER, flush=True)
+    for name in names:
+        layout = greedy_layers(voxelise(structure_mesh(name)).cells.astype(np.int64))
+        for line in support_rows(name, layout):
+            print(line, flush=True)
     print(f"total {time.perf_counter() - t0:.1f} s", flush=True)
 
 
