@@ -6,7 +6,9 @@ Each stage is a client of the bus and adds one section to ``report.html``:
 1. voxelise (§2.1.1): the default benchmark structure and a real mesh from the shared test
    data, then the whole Table D.3 suite against the table's voxel counts;
 2. stability (§3.1): the six-block staircase of Figures 3.6 and 3.7 swept over T_snap, bare
-   and with a robot on its top step, and StableLego's nine labelled structures in the LEGO model.
+   and with a robot on its top step, and StableLego's nine labelled structures in the LEGO model;
+3. patterns (§3.2.2): the default structure covered greedily and by the staggered MIP, each
+   layout analysed by the stability service.
 
 Later stages join here as they land, so the demo always shows the whole system as it is.
 """
@@ -29,8 +31,10 @@ from tqdm import tqdm
 from deploy.cli_voxel import voxelise_summary, write_voxel_outputs
 from deploy.pictures import contact_sheet, score_colours
 from deploy.site import Site, free_loopback_port
+from proto import codec
 from proto.client import Client, connect
 from proto.messages import Empty
+from proto.planner import PATTERN, PatternRequest
 from proto.procedures import info
 from proto.stability import (
     ANALYSE,
@@ -50,6 +54,9 @@ DEFAULT_STRUCTURE: Final[str] = "simple-bench"
 DEMO_MESH: Final[str] = "gz_pier.stl"
 DEMO_MESH_SCALE: Final[float] = 0.23
 """The shared mesh the demo voxelises, at the scale its manifest gives (about 2,000 cells)."""
+
+PATTERN_TIME_LIMIT_S: Final[float] = 10.0
+"""Time limit of the demo's pattern MIP (the default structure solves to optimality in <1 s)."""
 
 STAIRCASE_SWEEP_N: Final[tuple[float, ...]] = (4.0, 20.0, 40.0, 400.0)
 """The snap-fit capacities of Figures 3.6 and 3.7."""
@@ -193,6 +200,47 @@ def stability_stage(client: Client, out: Path) -> dict[str, Any]:
     return {"staircase": sweep, "stablelego": lego}
 
 
+# -- stage 3: patterns --------------------------------------------------------------------
+
+
+def pattern_stage(client: Client, out: Path) -> dict[str, Any]:
+    """The default structure covered greedily and by the staggered MIP, then analysed (§3.2)."""
+    voxels = client.call(VOXELISE, VoxeliseRequest(structure=DEFAULT_STRUCTURE))
+    rows: list[dict[str, Any]] = []
+    tiles = []
+    for strategy in ("greedy", "ilp"):
+        pattern = client.call(
+            PATTERN,
+            PatternRequest(
+                target=voxels.grid,
+                name=DEFAULT_STRUCTURE,
+                strategy=strategy,
+                time_limit_s=PATTERN_TIME_LIMIT_S,
+            ),
+        )
+        document = codec.encode(pattern.structure, codec.JSON).decode()
+        verdict = client.call(
+            ANALYSE,
+            AnalyseRequest(structure=StructureInput(document=document, format="lattice")),
+        )
+        sizes = {v.block_id: len(v.cells) for v in verdict.blocks}
+        unstable = sum(sizes[b] for b in verdict.failing)
+        rows.append(
+            {
+                "strategy": strategy,
+                "blocks": len(pattern.structure.blocks),
+                "untileable": int(pattern.untileable.shape[0]),
+                "aligned_joints": pattern.aligned_joints,
+                "pattern_s": pattern.solve_s,
+                "unstable_voxels": unstable,
+                "voxels": voxels.n_cells,
+            }
+        )
+        tiles.append(_tile(verdict, f"{strategy}: {unstable} of {voxels.n_cells} voxels unstable"))
+    contact_sheet(tiles, columns=2).save(out / "patterns.png", format="PNG", optimize=True)
+    return {"patterns": rows}
+
+
 # -- the run ------------------------------------------------------------------------------
 
 
@@ -202,7 +250,7 @@ def run_demo(out: Path, progress: bool = True) -> dict[str, Any]:
     site = Site(
         name="demo", listen=(f"tcp/127.0.0.1:{free_loopback_port()}",), log_dir=out / "logs"
     )
-    bar = tqdm(total=4, desc="demo", unit="stage", file=sys.stderr, disable=not progress)
+    bar = tqdm(total=5, desc="demo", unit="stage", file=sys.stderr, disable=not progress)
     t_start = time.perf_counter()
     bar.set_postfix_str("starting the site")
     summary: dict[str, Any] = {"site": site.name, "report": str(out / "report.html")}
@@ -215,8 +263,11 @@ def run_demo(out: Path, progress: bool = True) -> dict[str, Any]:
             bar.set_postfix_str("stability")
             summary.update(stability_stage(client, out))
             bar.update(1)
+            bar.set_postfix_str("patterns")
+            summary.update(pattern_stage(client, out))
+            bar.update(1)
             requests = 0.0
-            for service in ("voxeliser", "stability"):
+            for service in ("voxeliser", "stability", "planner"):
                 about = client.call(info(service), Empty())
                 requests += _scrape_requests(about.metrics_port) if about.metrics_port else 0.0
             summary["requests_counted"] = requests
@@ -287,6 +338,27 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
         ],
     )
     agree = sum(r["agrees"] for r in summary["stablelego"])
+    patterns = _table(
+        [
+            "strategy",
+            "blocks",
+            "untileable cells",
+            "aligned joints",
+            "pattern s",
+            "unstable voxels (40 N)",
+        ],
+        [
+            [
+                r["strategy"],
+                r["blocks"],
+                r["untileable"],
+                r["aligned_joints"],
+                f"{r['pattern_s']:.2f}",
+                f"{r['unstable_voxels']} of {r['voxels']}",
+            ]
+            for r in summary["patterns"]
+        ],
+    )
     path.write_text(
         "<!doctype html><meta charset='utf-8'><title>LatticeTwin demo</title>"
         "<style>body{font-family:sans-serif;max-width:1000px;margin:2em auto}"
@@ -307,6 +379,8 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
         f"{sweep}<img src='staircase.png' width='960'>"
         f"<h2>StableLego's labelled structures, LEGO model: {agree} of "
         f"{len(summary['stablelego'])}</h2>{lego}"
+        f"<h2>Patterns (§3.2.2): {html.escape(DEFAULT_STRUCTURE)}, greedy layer by layer against "
+        f"the staggered MIP</h2>{patterns}<img src='patterns.png' width='960'>"
     )
 
 
@@ -332,6 +406,10 @@ def summary_text(summary: dict[str, Any]) -> str:
     lines.append(f"staircase failing blocks, bare: {bare}; robot on top: {loaded}")
     agree = sum(r["agrees"] for r in summary["stablelego"])
     lines.append(f"StableLego labels matched: {agree} of {len(summary['stablelego'])}")
+    lines.append(
+        f"{DEFAULT_STRUCTURE} patterns, unstable voxels at 40 N: "
+        + ", ".join(f"{r['strategy']} {r['unstable_voxels']}" for r in summary["patterns"])
+    )
     lines.append(f"whole run {summary['seconds']:.1f} s; report: {summary['report']}")
     return "\n".join(lines)
 

@@ -1,3 +1,1 @@
-"""Planner: block patterns (§3.2.2), the masked RL and search sequence planners (§3.3, App. B),
-patches. No process yet.
-"""
+"""Planner: block patterns (greedy, staggered MIP, §3.2.2) over the bus; sequence planning next."""

@@ -18,6 +18,7 @@ COMMANDS = [
     ["structures", "list"],
     ["structures", "export"],
     ["analyse"],
+    ["pattern"],
     ["demo"],
 ]
 

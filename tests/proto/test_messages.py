@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import proto.planner
 import proto.site
 import proto.stability
 import proto.voxeliser
@@ -21,6 +22,7 @@ from proto.messages import (
     Structure,
     VoxelGrid,
 )
+from proto.planner import PatternReply, PatternRequest
 from proto.site import LiveService, SiteStatus
 from proto.stability import (
     AnalyseReply,
@@ -69,6 +71,20 @@ VERDICT = BlockVerdict(
 )
 
 EXAMPLES: dict[type[Message], Message] = {
+    PatternRequest: PatternRequest(target=GRID, name="bench", strategy="greedy", time_limit_s=5.0),
+    PatternReply: PatternReply(
+        structure=Structure(
+            name="bench",
+            grid=GRID,
+            blocks=[BlockPlacement(block="2x4", yaw_quarter_turns=1, anchor=(0, 0, 0))],
+        ),
+        untileable=np.zeros((0, 3), dtype=np.int32),
+        strategy="ilp",
+        status="Optimal",
+        solve_s=0.2,
+        mip_gap=0.0,
+        aligned_joints=3,
+    ),
     BlockCells: BlockCells(block_id="b0", cells=CELLS, mass_kg=0.23),
     Robot: ROBOT,
     Load: Load(cell=(0, 0, 0), force_n=44.1),
@@ -186,7 +202,7 @@ def _all_message_types() -> set[type[Message]]:
 
 
 def test_every_message_type_has_an_example() -> None:
-    assert proto.site and proto.voxeliser  # imported so their types are registered
+    assert proto.site and proto.voxeliser and proto.planner  # imported: their types register
     assert _all_message_types() <= set(EXAMPLES), "add an example for each new message type"
 
 

@@ -1,0 +1,59 @@
+"""voxeliser -> planner -> stability as real processes: `latticetwin pattern` end to end."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from deploy.cli import main as cli_main
+from deploy.site import Site
+from proto.client import connect
+from proto.messages import VoxelGrid
+from proto.planner import PATTERN, PatternRequest
+from tests.support import free_port
+
+pytestmark = pytest.mark.integration
+
+SITE = "plan"
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Site]:
+    logs = tmp_path_factory.mktemp("logs")
+    listen = (f"tcp/127.0.0.1:{free_port()}",)
+    services = ["voxeliser", "planner", "stability"]
+    with Site(name=SITE, listen=listen, services=services, log_dir=logs) as running:
+        yield running
+
+
+def test_pattern_then_verdict(
+    site: Site, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    common = ["--site", SITE, "--connect", site.endpoint, "--json"]
+    assert cli_main(["pattern", "simple-bench", "--strategy", "greedy", *common]) == 0
+    greedy = json.loads(capsys.readouterr().out)
+    assert (
+        cli_main(["pattern", "simple-bench", "--strategy", "ilp", "--out", str(tmp_path), *common])
+        == 0
+    )
+    ilp = json.loads(capsys.readouterr().out)
+    assert greedy["n_cells"] == ilp["n_cells"] == 192
+    assert greedy["untileable"] == ilp["untileable"] == 0
+    assert greedy["unstable_voxels"] > 0 and ilp["unstable_voxels"] == 0
+    assert ilp["aligned_joints"] < greedy["aligned_joints"]
+    assert Path(ilp["files"]["picture"]).stat().st_size > 1000
+    layout = json.loads(Path(ilp["files"]["structure"]).read_text())
+    assert len(layout["blocks"]) == ilp["blocks"]
+
+
+def test_untileable_cells_are_reported(site: Site) -> None:
+    ribbon = np.array([[i, 0, 0] for i in range(5)], dtype=np.int32)
+    grid = VoxelGrid(origin_m=(0, 0, 0), pitch_m=0.075, shape=(5, 1, 1), cells=ribbon)
+    with connect(site=SITE, endpoint=site.endpoint, timeout_s=60) as client:
+        reply = client.call(PATTERN, PatternRequest(target=grid, strategy="greedy"))
+    assert reply.untileable.shape == (5, 3)
+    assert not reply.structure.blocks
