@@ -46,6 +46,10 @@ CLIENT_CONNECT_TIMEOUT_MS: Final[int] = 10_000
 HANDLER_THREADS: Final[int] = 4
 """Worker threads per service: handlers of one queryable would otherwise run one at a time."""
 
+SOLVER_HANDLER_THREADS: Final[int] = 2
+"""Worker threads for services whose handlers run LP/MIP solves: one per core of a 2-core
+edge machine, so concurrent requests do not thrash each other."""
+
 VERSION: Final[str] = importlib.metadata.version("latticetwin")
 """The installed package's version, as pyproject.toml names it."""
 

@@ -2,12 +2,9 @@
 
 from __future__ import annotations
 
-from proto.bus import BusConfig, ServiceRuntime
+from proto.bus import SOLVER_HANDLER_THREADS, BusConfig, ServiceRuntime
 from proto.planner import PATTERN, SERVICE
 from services.planner.handlers import handle_pattern
-
-SOLVER_THREADS = 2
-"""Handler threads: one MIP per core of a 2-core edge machine."""
 
 
 def build(
@@ -20,7 +17,7 @@ def build(
         bus,
         metrics_port=metrics_port,
         metrics_host=metrics_host,
-        threads=SOLVER_THREADS,
+        threads=SOLVER_HANDLER_THREADS,
     )
     runtime.serve(PATTERN, handle_pattern)
     return runtime

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from prometheus_client import Counter, Histogram
 
-from proto.bus import BusConfig, ServiceRuntime
+from proto.bus import SOLVER_HANDLER_THREADS, BusConfig, ServiceRuntime
 from proto.stability import (
     ANALYSE,
     CERTIFY,
@@ -16,8 +16,6 @@ from proto.stability import (
 from services.stability.handlers import handle_analyse, handle_certify, handle_load_map
 
 BLOCK_BUCKETS = (1, 10, 30, 100, 300, 1_000, 3_000, 10_000)
-SOLVER_THREADS = 2
-"""Handler threads: one HiGHS solve per core of a 2-core edge machine."""
 
 
 def build(
@@ -30,7 +28,7 @@ def build(
         bus,
         metrics_port=metrics_port,
         metrics_host=metrics_host,
-        threads=SOLVER_THREADS,
+        threads=SOLVER_HANDLER_THREADS,
     )
     registry = runtime.metrics.registry
     blocks = Histogram(
