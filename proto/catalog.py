@@ -245,3 +245,17 @@ def catalog() -> tuple[Block, ...]:
 def planner_blocks() -> tuple[Block, ...]:
     """The blocks of Table D.2, indexed by their planner id."""
     return tuple(block(n) for n in PLANNER_BLOCK_NAMES)
+
+
+def placement_cells(
+    name: str, yaw_quarter_turns: int, anchor: tuple[int, int, int]
+) -> NDArray[np.int64]:
+    """(n, 3) int64 cells of a placed block: anchor + the rotated block's offsets.
+
+    Raises BlockNameError for a name the naming rule does not read."""
+    return block(name).rotated(yaw_quarter_turns) + np.asarray(anchor, dtype=np.int64)
+
+
+def placement_id(index: int, name: str) -> str:
+    """The block id of the index-th placement of a structure: ``"{index}:{name}"``."""
+    return f"{index}:{name}"

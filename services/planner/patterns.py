@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from proto.catalog import CATALOG_NAMES, block
+from proto.catalog import placement_cells as catalog_placement_cells
 from proto.messages import BlockPlacement
 from services.planner.ilp import DEFAULT_MIP_REL_GAP, CoverProblem, SolverError, solve_cover
 
@@ -81,8 +82,7 @@ class PatternResult:
 
 def placement_cells(p: BlockPlacement) -> NDArray[np.int64]:
     """(n, 3) int64 cells of one placement: anchor + the rotated block's offsets."""
-    offsets = block(p.block).rotated(p.yaw_quarter_turns)
-    return offsets + np.asarray(p.anchor, dtype=np.int64)
+    return catalog_placement_cells(p.block, p.yaw_quarter_turns, p.anchor)
 
 
 def blocks_of(result: PatternResult) -> list[tuple[str, NDArray[np.int64]]]:

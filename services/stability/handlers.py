@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from proto import codec
-from proto.catalog import BlockNameError, block
+from proto.catalog import BlockNameError, placement_cells, placement_id
 from proto.errors import DecodeError
 from proto.messages import Structure
 from proto.stability import (
@@ -44,13 +44,12 @@ def blocks_from_structure(structure: Structure) -> list[t.Block]:
     blocks: list[t.Block] = []
     for i, placement in enumerate(structure.blocks):
         try:
-            shape = block(placement.block)
+            cells = placement_cells(placement.block, placement.yaw_quarter_turns, placement.anchor)
         except BlockNameError as exc:
             raise UnknownBlockTypeError(
                 f"placement {i}: {exc}", field=f"structure.document.blocks.{i}.block"
             ) from exc
-        cells = shape.rotated(placement.yaw_quarter_turns) + np.array(placement.anchor)
-        blocks.append(t.Block(block_id=f"{i}:{placement.block}", cells=cells))
+        blocks.append(t.Block(block_id=placement_id(i, placement.block), cells=cells))
     return blocks
 
 
