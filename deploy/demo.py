@@ -8,7 +8,7 @@ Each stage is a client of the bus and adds one section to ``report.html``:
 2. stability (§3.1): the six-block staircase of Figures 3.6 and 3.7 swept over T_snap, bare
    and with a robot on its top step, and StableLego's nine labelled structures in the LEGO model;
 3. patterns (§3.2.2): the default structure covered greedily and by the staggered MIP, each
-   layout analysed by the stability service.
+   layout analysed by the stability service; then supports (§3.2.1) under the greedy layout.
 
 Later stages join here as they land, so the demo always shows the whole system as it is.
 """
@@ -33,7 +33,8 @@ from deploy.pictures import contact_sheet, score_colours
 from deploy.site import Site, free_loopback_port
 from proto import codec
 from proto.client import Client, connect
-from proto.messages import Empty
+from proto.evolver import SUPPORTS, SupportsRequest
+from proto.messages import Empty, Structure
 from proto.planner import PATTERN, PatternRequest
 from proto.procedures import info
 from proto.stability import (
@@ -203,11 +204,26 @@ def stability_stage(client: Client, out: Path) -> dict[str, Any]:
 # -- stage 3: patterns --------------------------------------------------------------------
 
 
+def _analyse_structure(client: Client, structure: Structure) -> AnalyseReply:
+    document = codec.encode(structure, codec.JSON).decode()
+    reply: AnalyseReply = client.call(
+        ANALYSE, AnalyseRequest(structure=StructureInput(document=document, format="lattice"))
+    )
+    return reply
+
+
+def _unstable_voxels(reply: AnalyseReply) -> int:
+    sizes = {v.block_id: len(v.cells) for v in reply.blocks}
+    return sum(sizes[b] for b in reply.failing)
+
+
 def pattern_stage(client: Client, out: Path) -> dict[str, Any]:
-    """The default structure covered greedily and by the staggered MIP, then analysed (§3.2)."""
+    """The default structure covered greedily and by the staggered MIP, each analysed (§3.2.2);
+    then support material under the greedy layout, by simple columns and by tree (§3.2.1)."""
     voxels = client.call(VOXELISE, VoxeliseRequest(structure=DEFAULT_STRUCTURE))
     rows: list[dict[str, Any]] = []
     tiles = []
+    layouts = {}
     for strategy in ("greedy", "ilp"):
         pattern = client.call(
             PATTERN,
@@ -218,13 +234,9 @@ def pattern_stage(client: Client, out: Path) -> dict[str, Any]:
                 time_limit_s=PATTERN_TIME_LIMIT_S,
             ),
         )
-        document = codec.encode(pattern.structure, codec.JSON).decode()
-        verdict = client.call(
-            ANALYSE,
-            AnalyseRequest(structure=StructureInput(document=document, format="lattice")),
-        )
-        sizes = {v.block_id: len(v.cells) for v in verdict.blocks}
-        unstable = sum(sizes[b] for b in verdict.failing)
+        layouts[strategy] = pattern.structure
+        verdict = _analyse_structure(client, pattern.structure)
+        unstable = _unstable_voxels(verdict)
         rows.append(
             {
                 "strategy": strategy,
@@ -237,8 +249,31 @@ def pattern_stage(client: Client, out: Path) -> dict[str, Any]:
             }
         )
         tiles.append(_tile(verdict, f"{strategy}: {unstable} of {voxels.n_cells} voxels unstable"))
+    supports: list[dict[str, Any]] = []
+    for mode in ("columns", "tree"):
+        reply = client.call(SUPPORTS, SupportsRequest(structure=layouts["greedy"], mode=mode))
+        supported = layouts["greedy"].model_copy(
+            update={"blocks": [*layouts["greedy"].blocks, *reply.supports]}
+        )
+        verdict = _analyse_structure(client, supported)
+        supports.append(
+            {
+                "mode": mode,
+                "support_voxels": reply.support_voxels,
+                "fraction": reply.fraction,
+                "iterations": reply.iterations,
+                "stable": reply.stable,
+                "unstable_voxels": _unstable_voxels(verdict),
+            }
+        )
+        tiles.append(
+            _tile(
+                verdict,
+                f"greedy + {mode}: {reply.support_voxels} support voxels ({reply.fraction:.0%})",
+            )
+        )
     contact_sheet(tiles, columns=2).save(out / "patterns.png", format="PNG", optimize=True)
-    return {"patterns": rows}
+    return {"patterns": rows, "supports": supports}
 
 
 # -- the run ------------------------------------------------------------------------------
@@ -267,7 +302,7 @@ def run_demo(out: Path, progress: bool = True) -> dict[str, Any]:
             summary.update(pattern_stage(client, out))
             bar.update(1)
             requests = 0.0
-            for service in ("voxeliser", "stability", "planner"):
+            for service in ("voxeliser", "stability", "planner", "evolver"):
                 about = client.call(info(service), Empty())
                 requests += _scrape_requests(about.metrics_port) if about.metrics_port else 0.0
             summary["requests_counted"] = requests
@@ -338,6 +373,19 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
         ],
     )
     agree = sum(r["agrees"] for r in summary["stablelego"])
+    support_table = _table(
+        ["supports", "support voxels", "% of structure", "iterations", "unstable voxels after"],
+        [
+            [
+                r["mode"],
+                r["support_voxels"],
+                f"{r['fraction']:.1%}",
+                r["iterations"],
+                r["unstable_voxels"],
+            ]
+            for r in summary["supports"]
+        ],
+    )
     patterns = _table(
         [
             "strategy",
@@ -380,7 +428,8 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
         f"<h2>StableLego's labelled structures, LEGO model: {agree} of "
         f"{len(summary['stablelego'])}</h2>{lego}"
         f"<h2>Patterns (§3.2.2): {html.escape(DEFAULT_STRUCTURE)}, greedy layer by layer against "
-        f"the staggered MIP</h2>{patterns}<img src='patterns.png' width='960'>"
+        f"the staggered MIP, and supports (§3.2.1) under the greedy layout</h2>{patterns}"
+        f"{support_table}<img src='patterns.png' width='960'>"
     )
 
 
@@ -409,6 +458,8 @@ def summary_text(summary: dict[str, Any]) -> str:
     lines.append(
         f"{DEFAULT_STRUCTURE} patterns, unstable voxels at 40 N: "
         + ", ".join(f"{r['strategy']} {r['unstable_voxels']}" for r in summary["patterns"])
+        + "; supports under greedy: "
+        + ", ".join(f"{r['mode']} {r['support_voxels']} voxels" for r in summary["supports"])
     )
     lines.append(f"whole run {summary['seconds']:.1f} s; report: {summary['report']}")
     return "\n".join(lines)

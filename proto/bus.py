@@ -133,6 +133,8 @@ class ServiceRuntime:
         self._stop = threading.Event()
         self._started_unix_s = time.time()
         self._bound_metrics_port: int | None = None
+        self.session: zenoh.Session | None = None
+        """The open session while ``run`` serves; handlers may query other services on it."""
         self.serve(info(self.service), self._info)
 
     def serve(self, procedure: Procedure[Req, Rep], handler: Callable[[Req], Rep]) -> None:
@@ -178,6 +180,7 @@ class ServiceRuntime:
                 http = serve_metrics(self.metrics.registry, self.metrics_port, self.metrics_host)
                 self._bound_metrics_port = int(http.server_port)
             session = open_session(self.bus)
+            self.session = session
             queryables = [
                 session.declare_queryable(
                     keys.rpc(self.site, self.service, name),
@@ -209,6 +212,7 @@ class ServiceRuntime:
         finally:
             pool.shutdown(wait=False, cancel_futures=True)
             if session is not None:
+                self.session = None
                 session.close()
             if http is not None:
                 http.shutdown()

@@ -1,1 +1,1 @@
-"""Evolver: supports (§3.2.1), target repair (§3.4, Algorithm 1), probe builds. No process yet."""
+"""Evolver: support material (simple columns, tree supports, §3.2.1) over the bus."""

@@ -19,6 +19,7 @@ COMMANDS = [
     ["structures", "export"],
     ["analyse"],
     ["pattern"],
+    ["supports"],
     ["demo"],
 ]
 

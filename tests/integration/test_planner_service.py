@@ -1,4 +1,4 @@
-"""voxeliser -> planner -> stability as real processes: `latticetwin pattern` end to end."""
+"""voxeliser -> planner -> stability -> evolver as real processes: `pattern`, `supports`."""
 
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ SITE = "plan"
 def site(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Site]:
     logs = tmp_path_factory.mktemp("logs")
     listen = (f"tcp/127.0.0.1:{free_port()}",)
-    services = ["voxeliser", "planner", "stability"]
+    services = ["voxeliser", "planner", "stability", "evolver"]
     with Site(name=SITE, listen=listen, services=services, log_dir=logs) as running:
         yield running
 
@@ -57,3 +57,19 @@ def test_untileable_cells_are_reported(site: Site) -> None:
         reply = client.call(PATTERN, PatternRequest(target=grid, strategy="greedy"))
     assert reply.untileable.shape == (5, 3)
     assert not reply.structure.blocks
+
+
+def test_supports_make_the_greedy_bench_stand(
+    site: Site, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    common = ["--site", SITE, "--connect", site.endpoint, "--json"]
+    for mode in ("columns", "tree"):
+        assert (
+            cli_main(["supports", "simple-bench", "--mode", mode, "--out", str(tmp_path), *common])
+            == 0
+        )
+        result = json.loads(capsys.readouterr().out)
+        assert result["failing_before"] > 0
+        assert result["stable"] and result["failing_after"] == 0, result
+        assert result["support_voxels"] == 4 * result["support_blocks"] > 0
+        assert Path(result["files"]["after"]).stat().st_size > 1000

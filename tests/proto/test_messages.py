@@ -5,12 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import proto.evolver
 import proto.planner
 import proto.site
 import proto.stability
 import proto.voxeliser
 from proto import codec
 from proto.errors import DecodeError
+from proto.evolver import SupportsReply, SupportsRequest
 from proto.messages import (
     BlockPlacement,
     Empty,
@@ -70,7 +72,25 @@ VERDICT = BlockVerdict(
     cells=CELLS,
 )
 
+PLACED = Structure(
+    name="bench",
+    grid=GRID,
+    blocks=[BlockPlacement(block="2x4", yaw_quarter_turns=1, anchor=(0, 0, 0))],
+)
+
 EXAMPLES: dict[type[Message], Message] = {
+    SupportsRequest: SupportsRequest(structure=PLACED, mode="columns", t_snap_n=8.0),
+    SupportsReply: SupportsReply(
+        supports=[BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(4, 0, 0))],
+        support_voxels=4,
+        structure_voxels=8,
+        fraction=0.5,
+        iterations=1,
+        stable=True,
+        failing=[],
+        reason="stable",
+        seconds=0.1,
+    ),
     PatternRequest: PatternRequest(target=GRID, name="bench", strategy="greedy", time_limit_s=5.0),
     PatternReply: PatternReply(
         structure=Structure(
@@ -202,7 +222,7 @@ def _all_message_types() -> set[type[Message]]:
 
 
 def test_every_message_type_has_an_example() -> None:
-    assert proto.site and proto.voxeliser and proto.planner  # imported: their types register
+    assert proto.site and proto.voxeliser and proto.planner and proto.evolver  # registered
     assert _all_message_types() <= set(EXAMPLES), "add an example for each new message type"
 
 
