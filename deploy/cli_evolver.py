@@ -7,27 +7,12 @@ from pathlib import Path
 from typing import Any
 
 from deploy.cli_common import add_command, add_common, emit, site_client
-from deploy.cli_stability import save_verdict_picture
+from deploy.cli_stability import analyse_structure, save_verdict_picture
 from deploy.cli_voxel import voxelise_request
-from proto import codec
 from proto.evolver import SUPPORTS, SupportsRequest
 from proto.lattice import SNAP_FIT_FRESH_N
-from proto.messages import Structure
 from proto.planner import PATTERN, PatternRequest
-from proto.stability import ANALYSE, AnalyseReply, AnalyseRequest, SolveSettings, StructureInput
 from proto.voxeliser import VOXELISE
-
-
-def _verdict(client: Any, structure: Structure, t_snap_n: float) -> AnalyseReply:
-    document = codec.encode(structure, codec.JSON).decode()
-    reply: AnalyseReply = client.call(
-        ANALYSE,
-        AnalyseRequest(
-            structure=StructureInput(document=document, format="lattice"),
-            settings=SolveSettings(t_snap_n=t_snap_n),
-        ),
-    )
-    return reply
 
 
 def cmd_supports(args: argparse.Namespace) -> None:
@@ -37,7 +22,7 @@ def cmd_supports(args: argparse.Namespace) -> None:
         pattern = client.call(
             PATTERN, PatternRequest(target=voxels.grid, name=stem, strategy=args.pattern)
         )
-        before = _verdict(client, pattern.structure, args.snap)
+        before = analyse_structure(client, pattern.structure, args.snap)
         reply = client.call(
             SUPPORTS,
             SupportsRequest(structure=pattern.structure, mode=args.mode, t_snap_n=args.snap),
@@ -45,7 +30,7 @@ def cmd_supports(args: argparse.Namespace) -> None:
         supported = pattern.structure.model_copy(
             update={"blocks": [*pattern.structure.blocks, *reply.supports]}
         )
-        after = _verdict(client, supported, args.snap)
+        after = analyse_structure(client, supported, args.snap)
     result: dict[str, Any] = {
         "mode": args.mode,
         "pattern": args.pattern,

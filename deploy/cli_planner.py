@@ -7,12 +7,11 @@ from pathlib import Path
 from typing import Any
 
 from deploy.cli_common import add_command, add_common, emit, site_client
-from deploy.cli_stability import save_verdict_picture
+from deploy.cli_stability import analyse_structure, save_verdict_picture, unstable_voxels
 from deploy.cli_voxel import voxelise_request
 from proto import codec
 from proto.lattice import SNAP_FIT_FRESH_N
 from proto.planner import PATTERN, PatternRequest
-from proto.stability import ANALYSE, AnalyseRequest, SolveSettings, StructureInput
 from proto.voxeliser import VOXELISE
 
 
@@ -26,17 +25,8 @@ def cmd_pattern(args: argparse.Namespace) -> None:
                 target=voxels.grid, name=stem, strategy=args.strategy, time_limit_s=args.time_limit
             ),
         )
-        document = codec.encode(pattern.structure, codec.JSON).decode()
-        verdict = client.call(
-            ANALYSE,
-            AnalyseRequest(
-                structure=StructureInput(document=document, format="lattice"),
-                settings=SolveSettings(t_snap_n=args.snap),
-            ),
-        )
-    sizes = {v.block_id: len(v.cells) for v in verdict.blocks}
-    unstable = sum(sizes[b] for b in verdict.failing)
-    placed = sum(sizes.values())
+        verdict = analyse_structure(client, pattern.structure, args.snap)
+    unstable, placed = unstable_voxels(verdict)
     result: dict[str, Any] = {
         "n_cells": voxels.n_cells,
         "strategy": pattern.strategy,
@@ -64,7 +54,7 @@ def cmd_pattern(args: argparse.Namespace) -> None:
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         layout = args.out / f"{stem}.{args.strategy}.structure.json"
-        layout.write_text(document)
+        layout.write_text(codec.encode(pattern.structure, codec.JSON).decode())
         picture = save_verdict_picture(
             verdict,
             args.out / f"{stem}.{args.strategy}.png",

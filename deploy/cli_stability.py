@@ -8,11 +8,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from deploy.cli_common import CliError, add_command, add_common, emit, site_client
 from deploy.pictures import render_cells, score_colours
 from proto import codec
 from proto.lattice import SNAP_FIT_FRESH_N
+from proto.messages import Structure
 from proto.stability import (
     ANALYSE,
     STRUCTURE_FORMATS,
@@ -110,17 +112,42 @@ def _capacity(model: str, t_snap_n: float) -> str:
     return f"T_snap {t_snap_n:g} N"
 
 
-def save_verdict_picture(reply: AnalyseReply, path: Path, title: str, capacity: str) -> Path:
-    """The structure coloured by per-block score, magenta where a block fails."""
+def analyse_structure(client: Any, structure: Structure, t_snap_n: float) -> AnalyseReply:
+    """The stability verdict on one of our own structures (catalog placements)."""
+    document = codec.encode(structure, codec.JSON).decode()
+    reply: AnalyseReply = client.call(
+        ANALYSE,
+        AnalyseRequest(
+            structure=StructureInput(document=document, format="lattice"),
+            settings=SolveSettings(t_snap_n=t_snap_n),
+        ),
+    )
+    return reply
+
+
+def unstable_voxels(reply: AnalyseReply) -> tuple[int, int]:
+    """(voxels of failing blocks, voxels of all blocks) of a verdict."""
+    sizes = {v.block_id: len(v.cells) for v in reply.blocks}
+    return sum(sizes[b] for b in reply.failing), sum(sizes.values())
+
+
+def verdict_cells(reply: AnalyseReply) -> tuple[NDArray[np.int32], NDArray[np.float64]]:
+    """Every block's cells, (n, 3), and their score colours, (n, 3): the verdict as a picture."""
     sizes = [len(v.cells) for v in reply.blocks]
     cells = np.concatenate([v.cells for v in reply.blocks] or [np.zeros((0, 3), np.int32)])
     scores = np.repeat(np.array([v.score for v in reply.blocks], dtype=np.float64), sizes)
     failing = np.repeat(np.array([v.status != "stable" for v in reply.blocks], dtype=bool), sizes)
+    return cells, score_colours(scores, failing)
+
+
+def save_verdict_picture(reply: AnalyseReply, path: Path, title: str, capacity: str) -> Path:
+    """The structure coloured by per-block score, magenta where a block fails."""
+    cells, colours = verdict_cells(reply)
     verdict = "stable" if reply.stable else f"{len(reply.failing)} of {len(reply.blocks)} fail"
     path.parent.mkdir(parents=True, exist_ok=True)
-    render_cells(
-        cells, f"{title}: {verdict} ({capacity})", cell_colours=score_colours(scores, failing)
-    ).save(path, format="PNG", optimize=True)
+    render_cells(cells, f"{title}: {verdict} ({capacity})", cell_colours=colours).save(
+        path, format="PNG", optimize=True
+    )
     return path
 
 

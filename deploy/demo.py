@@ -24,17 +24,17 @@ import urllib.request
 from pathlib import Path
 from typing import Any, Final
 
-import numpy as np
 from prometheus_client.parser import text_string_to_metric_families
 from tqdm import tqdm
 
+from deploy.cli_stability import analyse_structure, unstable_voxels, verdict_cells
 from deploy.cli_voxel import voxelise_summary, write_voxel_outputs
-from deploy.pictures import contact_sheet, score_colours
+from deploy.pictures import contact_sheet
 from deploy.site import Site, free_loopback_port
-from proto import codec
 from proto.client import Client, connect
 from proto.evolver import SUPPORTS, SupportsRequest
-from proto.messages import Empty, Structure
+from proto.lattice import SNAP_FIT_FRESH_N
+from proto.messages import Empty
 from proto.planner import PATTERN, PatternRequest
 from proto.procedures import info
 from proto.stability import (
@@ -140,11 +140,8 @@ def voxelise_stage(client: Client, out: Path) -> dict[str, Any]:
 
 
 def _tile(reply: AnalyseReply, title: str) -> tuple[Any, str, Any]:
-    sizes = [len(v.cells) for v in reply.blocks]
-    cells = np.concatenate([v.cells for v in reply.blocks])
-    scores = np.repeat([v.score for v in reply.blocks], sizes)
-    failing = np.repeat([v.status != "stable" for v in reply.blocks], sizes)
-    return cells, title, score_colours(scores, failing)
+    cells, colours = verdict_cells(reply)
+    return cells, title, colours
 
 
 def stability_stage(client: Client, out: Path) -> dict[str, Any]:
@@ -204,19 +201,6 @@ def stability_stage(client: Client, out: Path) -> dict[str, Any]:
 # -- stage 3: patterns --------------------------------------------------------------------
 
 
-def _analyse_structure(client: Client, structure: Structure) -> AnalyseReply:
-    document = codec.encode(structure, codec.JSON).decode()
-    reply: AnalyseReply = client.call(
-        ANALYSE, AnalyseRequest(structure=StructureInput(document=document, format="lattice"))
-    )
-    return reply
-
-
-def _unstable_voxels(reply: AnalyseReply) -> int:
-    sizes = {v.block_id: len(v.cells) for v in reply.blocks}
-    return sum(sizes[b] for b in reply.failing)
-
-
 def pattern_stage(client: Client, out: Path) -> dict[str, Any]:
     """The default structure covered greedily and by the staggered MIP, each analysed (§3.2.2);
     then support material under the greedy layout, by simple columns and by tree (§3.2.1)."""
@@ -235,8 +219,8 @@ def pattern_stage(client: Client, out: Path) -> dict[str, Any]:
             ),
         )
         layouts[strategy] = pattern.structure
-        verdict = _analyse_structure(client, pattern.structure)
-        unstable = _unstable_voxels(verdict)
+        verdict = analyse_structure(client, pattern.structure, SNAP_FIT_FRESH_N)
+        unstable, _placed = unstable_voxels(verdict)
         rows.append(
             {
                 "strategy": strategy,
@@ -255,7 +239,7 @@ def pattern_stage(client: Client, out: Path) -> dict[str, Any]:
         supported = layouts["greedy"].model_copy(
             update={"blocks": [*layouts["greedy"].blocks, *reply.supports]}
         )
-        verdict = _analyse_structure(client, supported)
+        verdict = analyse_structure(client, supported, SNAP_FIT_FRESH_N)
         supports.append(
             {
                 "mode": mode,
@@ -263,7 +247,7 @@ def pattern_stage(client: Client, out: Path) -> dict[str, Any]:
                 "fraction": reply.fraction,
                 "iterations": reply.iterations,
                 "stable": reply.stable,
-                "unstable_voxels": _unstable_voxels(verdict),
+                "unstable_voxels": unstable_voxels(verdict)[0],
             }
         )
         tiles.append(
