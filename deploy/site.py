@@ -5,7 +5,8 @@
 with an open Zenoh session hangs), and waits for their liveliness tokens. ``Site.stop`` sends
 SIGTERM, waits, kills what is left, and closes the router. The router session also serves the
 site's own procedures, ``status`` and ``down``, so ``latticetwin status`` and
-``latticetwin down`` reach a site started in another terminal.
+``latticetwin down`` reach a site started in another terminal. Every service gets the site's
+data folder (``--data-dir``), where its job store lives (ARCHITECTURE.md, Long work).
 """
 
 from __future__ import annotations
@@ -26,7 +27,13 @@ from typing import IO, Final
 import zenoh
 
 from proto import codec, keys
-from proto.bus import DEFAULT_ROUTER_ENDPOINT, live_services, open_session, router_config
+from proto.bus import (
+    DEFAULT_DATA_DIR,
+    DEFAULT_ROUTER_ENDPOINT,
+    live_services,
+    open_session,
+    router_config,
+)
 from proto.site import DOWN, STATUS, LiveService, SiteStatus
 
 START_TIMEOUT_S: Final[float] = 60.0
@@ -61,6 +68,9 @@ class Site:
     services: Sequence[str] | None = None
     log_dir: Path | None = None
     metrics_host: str = "127.0.0.1"
+    data_dir: Path = DEFAULT_DATA_DIR
+    """The site's data folder (job stores, one per service); relative to the working directory
+    unless absolute."""
     processes: dict[str, subprocess.Popen[bytes]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -100,8 +110,9 @@ class Site:
             self.stop()
             raise
 
-    def _spawn(self, service: str) -> subprocess.Popen[bytes]:
-        argv = [
+    def service_argv(self, service: str) -> list[str]:
+        """The command line that runs one service of this site."""
+        return [
             sys.executable,
             "-m",
             f"services.{service}",
@@ -111,7 +122,12 @@ class Site:
             self.endpoint,
             "--metrics-host",
             self.metrics_host,
+            "--data-dir",
+            str(self.data_dir.resolve()),
         ]
+
+    def _spawn(self, service: str) -> subprocess.Popen[bytes]:
+        argv = self.service_argv(service)
         stderr: IO[bytes] | None = None
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)

@@ -9,6 +9,8 @@ Facts this module is built on (verified against eclipse-zenoh 1.10.2):
 * Replies go on the queryable's concrete key, never on the query's (possibly wildcard) key.
 * A session left open at exit can hang the process, and ``fork`` after opening a session
   hangs the child: services stop through ``ServiceRuntime.stop`` and spawn, never fork.
+* A ``$*`` inside a chunk matches within it: one queryable on ``jobs/{service}-$*/result``
+  answers ``get`` on every job id of that service (checked in tests/integration/test_jobs.py).
 """
 
 from __future__ import annotations
@@ -18,12 +20,15 @@ import json
 import os
 import signal
 import socket
+import sqlite3
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from pathlib import Path
 from types import FrameType
 from typing import Any, Final, Literal
 
@@ -31,9 +36,31 @@ import zenoh
 
 from proto import codec, keys
 from proto.errors import DecodeError, ServiceError
-from proto.messages import Empty, ErrorReply, Message, ServiceInfo
-from proto.observe import RpcMetrics, logger, rpc_metrics, serve_metrics
-from proto.procedures import Procedure, Rep, Req, info
+from proto.jobs import (
+    JobInterrupted,
+    JobNotDoneError,
+    JobPool,
+    JobStore,
+    JobsUnavailableError,
+    ProgressSink,
+    RateLimitedSink,
+    UnknownJobError,
+)
+from proto.keys import KeyExprError
+from proto.messages import (
+    Empty,
+    ErrorReply,
+    JobQuery,
+    JobResult,
+    JobState,
+    JobStatus,
+    JobSubmitted,
+    Message,
+    Progress,
+    ServiceInfo,
+)
+from proto.observe import JobMetrics, RpcMetrics, job_metrics, logger, rpc_metrics, serve_metrics
+from proto.procedures import JobProcedure, Procedure, Rep, Req, info, job_result, job_status
 
 Mode = Literal["peer", "client", "router"]
 
@@ -49,6 +76,18 @@ HANDLER_THREADS: Final[int] = 4
 SOLVER_HANDLER_THREADS: Final[int] = 2
 """Worker threads for services whose handlers run LP/MIP solves: one per core of a 2-core
 edge machine, so concurrent requests do not thrash each other."""
+
+JOB_WORKERS: Final[int] = 1
+"""Job worker threads per service: long work runs one job at a time unless a service asks for
+more (training and village builds each use the whole machine)."""
+
+JOB_STOP_GRACE_S: Final[float] = 2.0
+"""How long a stopping service waits for running jobs to reach their next progress report
+(where they unwind as interrupted) before it marks them interrupted and exits."""
+
+DEFAULT_DATA_DIR: Final[Path] = Path("data")
+"""The site's data folder when none is named (relative to the working directory); each
+service's job store is ``<data_dir>/<service>/jobs.sqlite``."""
 
 VERSION: Final[str] = importlib.metadata.version("latticetwin")
 """The installed package's version, as pyproject.toml names it."""
@@ -105,6 +144,15 @@ class _Served:
     handler: Handler
 
 
+Work = Callable[[Any, ProgressSink], Message]
+
+
+@dataclass
+class _ServedJob:
+    procedure: JobProcedure[Any, Any]
+    work: Work
+
+
 @dataclass
 class ServiceRuntime:
     """One service process on the bus: its procedures, metrics, logs and liveliness token.
@@ -114,6 +162,9 @@ class ServiceRuntime:
         runtime = ServiceRuntime("voxeliser", site="local", bus=BusConfig())
         runtime.serve(VOXELISE, handle_voxelise)
         runtime.run()          # blocks until SIGTERM/SIGINT or stop(), then closes cleanly
+
+    Long work registers with ``serve_job``; its store lives under ``data_dir`` (a temporary
+    folder, gone when ``run`` returns, if None: fine for library use, never for a site).
     """
 
     service: str
@@ -124,6 +175,8 @@ class ServiceRuntime:
     threads: int = HANDLER_THREADS
     metrics: RpcMetrics = field(init=False)
     instance: str = field(default_factory=instance_name)
+    data_dir: Path | None = None
+    job_workers: int = JOB_WORKERS
 
     def __post_init__(self) -> None:
         keys.chunk(self.service, "service")
@@ -135,6 +188,12 @@ class ServiceRuntime:
         self._bound_metrics_port: int | None = None
         self.session: zenoh.Session | None = None
         """The open session while ``run`` serves; handlers may query other services on it."""
+        self._jobs: dict[str, _ServedJob] = {}
+        self.job_metrics: JobMetrics | None = None
+        self.store: JobStore | None = None
+        """The job store while ``run`` serves, when the service has long work."""
+        self._job_pool: JobPool | None = None
+        self._jobs_stopping = threading.Event()
         self.serve(info(self.service), self._info)
 
     def serve(self, procedure: Procedure[Req, Rep], handler: Callable[[Req], Rep]) -> None:
@@ -142,6 +201,31 @@ class ServiceRuntime:
         if procedure.service != self.service:
             raise ValueError(f"{procedure.name} belongs to {procedure.service}, not {self.service}")
         self._served[procedure.name] = _Served(procedure, handler)
+
+    def serve_job(
+        self, procedure: JobProcedure[Req, Rep], work: Callable[[Req, ProgressSink], Rep]
+    ) -> None:
+        """Register long work; call before ``run``.
+
+        A submit decodes the request, gets or creates its job in the store and answers
+        ``JobSubmitted`` at once; ``work(request, sink)`` then runs on the job pool, reports
+        through ``sink`` (published on the job's progress key) and returns the result, which is
+        stored. A done job is answered from the store; a failed or interrupted one runs again.
+        The first job procedure also brings ``job_status``, ``job_result`` and the result key.
+        """
+        if procedure.service != self.service:
+            raise ValueError(f"{procedure.name} belongs to {procedure.service}, not {self.service}")
+        if self.job_metrics is None:
+            self.job_metrics = job_metrics(self.service, self.metrics.registry)
+            self.serve(job_status(self.service), self._job_status)
+            self.serve(job_result(self.service), self._job_result)
+        self._jobs[procedure.name] = _ServedJob(procedure, work)
+        name = procedure.name
+
+        def submit(request: Req) -> JobSubmitted:
+            return self._submit(name, request)
+
+        self.serve(procedure.submit, submit)
 
     def _info(self, _request: Empty) -> ServiceInfo:
         return ServiceInfo(
@@ -175,7 +259,17 @@ class ServiceRuntime:
         http = None
         pool = ThreadPoolExecutor(max_workers=self.threads, thread_name_prefix=self.service)
         session: zenoh.Session | None = None
+        temp_dir: tempfile.TemporaryDirectory[str] | None = None
         try:
+            if self._jobs:
+                if self.data_dir is None:
+                    temp_dir = tempfile.TemporaryDirectory(prefix=f"lt-{self.service}-")
+                    log.warning("job_store_temporary", path=temp_dir.name)
+                data_dir = Path(temp_dir.name) if temp_dir is not None else self.data_dir
+                assert data_dir is not None
+                self._jobs_stopping.clear()
+                self.store = JobStore.for_service(data_dir, self.service)
+                self._job_pool = JobPool(self.service, self.job_workers)
             if self.metrics_port is not None:
                 http = serve_metrics(self.metrics.registry, self.metrics_port, self.metrics_host)
                 self._bound_metrics_port = int(http.server_port)
@@ -189,6 +283,13 @@ class ServiceRuntime:
                 )
                 for name, served in self._served.items()
             ]
+            if self._jobs:
+                queryables.append(
+                    session.declare_queryable(
+                        keys.job_results(self.site, self.service),
+                        lambda query: pool.submit(self._answer_result_key, query),
+                    )
+                )
             token = session.liveliness().declare_token(
                 keys.alive(self.site, self.service, self.instance)
             )
@@ -198,6 +299,7 @@ class ServiceRuntime:
                 instance=self.instance,
                 procedures=sorted(self._served),
                 metrics_port=self._bound_metrics_port,
+                job_store=None if self.store is None else str(self.store.path),
             )
             if ready is not None:
                 ready()
@@ -209,8 +311,12 @@ class ServiceRuntime:
             for q in queryables:
                 q.undeclare()
             pool.shutdown(wait=True, cancel_futures=False)
+            self._stop_jobs()
         finally:
             pool.shutdown(wait=False, cancel_futures=True)
+            self._stop_jobs()
+            if temp_dir is not None:
+                temp_dir.cleanup()
             if session is not None:
                 self.session = None
                 session.close()
@@ -273,6 +379,188 @@ class ServiceRuntime:
         except Exception as exc:  # a bug must not take the service down
             logger().exception("rpc_internal_error", procedure=served.procedure.name)
             return b"", ErrorReply(code="internal", message=f"{type(exc).__name__}: {exc}")
+
+    # -- long work ------------------------------------------------------------------------------
+
+    def _require_store(self) -> JobStore:
+        if self.store is None:
+            raise JobsUnavailableError("the job store is closed: the service is stopping")
+        return self.store
+
+    def _stop_jobs(self) -> None:
+        """Unwind running jobs, mark what is left interrupted, close the store (idempotent)."""
+        self._jobs_stopping.set()
+        if self._job_pool is not None:
+            if not self._job_pool.shutdown(JOB_STOP_GRACE_S):
+                logger().warning("jobs_still_running", grace_s=JOB_STOP_GRACE_S)
+            self._job_pool = None
+        if self.job_metrics is not None:
+            self.job_metrics.queued.labels(service=self.service).set(0)
+        if self.store is not None:
+            store, self.store = self.store, None
+            interrupted = store.interrupt_unfinished()
+            if interrupted:
+                logger().info("jobs_interrupted", jobs=interrupted)
+            store.close()
+
+    def _submit(self, name: str, request: Message) -> JobSubmitted:
+        store, pool, metrics = self._require_store(), self._job_pool, self.job_metrics
+        if pool is None or metrics is None or self._jobs_stopping.is_set():
+            raise JobsUnavailableError("the service is stopping: submit again once it is back")
+        # The canonical request: re-encoded after validation, so a JSON and a msgpack caller
+        # of the same request share one job.
+        submission = store.submit(name, codec.encode(request))
+        record = submission.record
+        if submission.run:
+            answer = "started" if record.attempts == 0 else "resumed"
+            metrics.queued.labels(service=self.service).inc()
+            served = self._jobs[name]
+            pool.submit(lambda: self._run_job(served, record.job_id, request))
+        else:
+            answer = "from_store"
+        metrics.submits.labels(service=self.service, procedure=name, answer=answer).inc()
+        logger().info("job_submitted", procedure=name, job_id=record.job_id, answer=answer)
+        return JobSubmitted(job_id=record.job_id, state=record.state, from_store=not submission.run)
+
+    def _publish(self, progress: Progress) -> None:
+        session = self.session
+        if session is None:
+            return
+        try:
+            session.put(
+                keys.job(self.site, progress.job_id, "progress"),
+                codec.encode(progress),
+                encoding=zenoh.Encoding(codec.MSGPACK),
+            )
+        except zenoh.ZError as exc:  # a closing session must not fail the job
+            logger().warning("job_progress_not_published", job_id=progress.job_id, reason=str(exc))
+
+    def _run_job(self, served: _ServedJob, job_id: str, request: Message) -> None:
+        store, metrics = self.store, self.job_metrics
+        assert metrics is not None
+        name = served.procedure.name
+        metrics.queued.labels(service=self.service).dec()
+        if store is None or self._jobs_stopping.is_set():
+            return  # the stopping service marks it interrupted
+
+        def forward(stage: str, fraction_done: float, message: str) -> None:
+            store.mark_progress(job_id, stage, fraction_done, message)
+            self._publish(
+                Progress(job_id=job_id, stage=stage, fraction_done=fraction_done, message=message)
+            )
+
+        sink = RateLimitedSink(job_id, forward, self._jobs_stopping)
+        log = logger()
+        t0 = time.perf_counter()
+        metrics.running.labels(service=self.service).inc()
+        outcome: JobState = "failed"
+        error: ErrorReply | None = None
+        try:
+            store.mark_running(job_id)
+            log.info("job_started", procedure=name, job_id=job_id)
+            self._publish(Progress(job_id=job_id, stage="started", fraction_done=0.0))
+            try:
+                reply = served.work(request, sink)
+                if not isinstance(reply, served.procedure.result_type):
+                    raise TypeError(
+                        f"{name} returned {type(reply).__name__}, "
+                        f"not {served.procedure.result_type.__name__}"
+                    )
+                store.mark_done(job_id, codec.encode(reply))
+                outcome = "done"
+            except JobInterrupted:
+                store.mark_interrupted(job_id)
+                outcome = "interrupted"
+            except ServiceError as exc:
+                error = ErrorReply(
+                    code=exc.code, message=exc.message, field=exc.field, service=self.service
+                )
+            except Exception as exc:  # a bug in the work must not take the service down
+                log.exception("job_internal_error", procedure=name, job_id=job_id)
+                error = ErrorReply(
+                    code="internal", message=f"{type(exc).__name__}: {exc}", service=self.service
+                )
+            if error is not None:
+                store.mark_failed(job_id, error)
+        except sqlite3.Error as exc:  # the store closed under a job that outlived the grace
+            log.warning("job_store_closed", job_id=job_id, reason=str(exc))
+            outcome = "interrupted"
+        finally:
+            duration_s = time.perf_counter() - t0
+            metrics.running.labels(service=self.service).dec()
+            metrics.finished.labels(service=self.service, procedure=name, outcome=outcome).inc()
+            metrics.duration.labels(service=self.service, procedure=name).observe(duration_s)
+        log.info(
+            "job_finished",
+            procedure=name,
+            job_id=job_id,
+            outcome=outcome,
+            code=None if error is None else error.code,
+            duration_s=round(duration_s, 3),
+        )
+        self._publish(
+            Progress(
+                job_id=job_id,
+                stage=outcome,
+                fraction_done=1.0 if outcome == "done" else sink.fraction_done,
+                message="" if error is None else error.message,
+                state=outcome,
+            )
+        )
+
+    def _job_status(self, query: JobQuery) -> JobStatus:
+        return self._require_store().status(query.job_id)
+
+    def _job_result(self, query: JobQuery) -> JobResult:
+        store = self._require_store()
+        record = store.get(query.job_id)
+        if record is None:
+            raise UnknownJobError(f"no job {query.job_id} in the {self.service} store", "job_id")
+        status = record.status(self.service)
+        if record.state == "done":
+            return JobResult(status=status, result=record.result)
+        if record.state == "failed":
+            return JobResult(status=status, error=record.error)
+        hint = "; submit it again to resume" if record.state == "interrupted" else ""
+        raise JobNotDoneError(f"job {query.job_id} is {record.state}{hint}", "job_id")
+
+    def _answer_result_key(self, query: zenoh.Query) -> None:
+        """``get lt/{site}/@v1/jobs/{job_id}/result``: the stored result in the query's format.
+
+        Wildcard queries get no reply: a result is fetched by naming its job.
+        """
+        with query:
+            try:
+                _site, job_id, _kind = keys.parse_job(str(query.key_expr))
+            except KeyExprError:
+                return
+            fmt = codec.wire_format(str(query.encoding) if query.encoding is not None else None)
+            error: ErrorReply | None = None
+            body = b""
+            try:
+                result = self._job_result(JobQuery(job_id=job_id))
+                if result.error is not None:
+                    error = result.error
+                elif result.result is not None:
+                    body = result.result
+                    served = self._jobs.get(result.status.procedure)
+                    if fmt != codec.MSGPACK and served is not None:
+                        reply = codec.decode(body, served.procedure.result_type)
+                        body = codec.encode(reply, fmt)
+                    else:
+                        fmt = codec.MSGPACK
+            except ServiceError as exc:
+                error = ErrorReply(code=exc.code, message=exc.message, field=exc.field)
+            except Exception as exc:
+                logger().exception("job_result_key_error", job_id=job_id)
+                error = ErrorReply(code="internal", message=f"{type(exc).__name__}: {exc}")
+            if error is None:
+                query.reply(
+                    keys.job(self.site, job_id, "result"), body, encoding=zenoh.Encoding(fmt)
+                )
+            else:
+                error = error.model_copy(update={"service": self.service})
+                query.reply_err(codec.encode(error, fmt), encoding=zenoh.Encoding(fmt))
 
 
 @contextmanager

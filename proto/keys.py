@@ -94,3 +94,20 @@ def parse_alive(key: str) -> tuple[str, str, str]:
 def job(site: str, job_id: str, kind: Literal["progress", "result"]) -> str:
     """The key on which a job publishes its progress, or stores its result."""
     return f"{_base(site)}/jobs/{chunk(job_id, 'job id')}/{kind}"
+
+
+def job_results(site: str, service: str) -> str:
+    """The result key of every job of one service: ``$*`` matches within the job id chunk
+    (job ids are ``{service}-{hash}``), so one queryable answers for all of them."""
+    return f"{_base(site)}/jobs/{chunk(service, 'service')}-$*/result"
+
+
+def parse_job(key: str) -> tuple[str, str, str]:
+    """(site, job_id, kind) of a concrete job key; raises KeyExprError on any other key,
+    wildcards included."""
+    parts = key.split("/")
+    if len(parts) != 6 or parts[0] != ROOT or parts[2] != API_VERSION or parts[3] != "jobs":
+        raise KeyExprError(f"{key!r} is not a job key")
+    if parts[5] not in ("progress", "result"):
+        raise KeyExprError(f"{key!r} is not a job key")
+    return chunk(parts[1], "site"), chunk(parts[4], "job id"), parts[5]

@@ -1,4 +1,4 @@
-"""Command-line settings every service process shares: site, bus endpoints, metrics port.
+"""Command-line settings every service process shares: site, bus endpoints, metrics, data.
 
 Services call ``add_service_arguments`` in their ``__main__`` and ``bus_from_args`` to turn the
 parsed flags into a ``BusConfig``; the launcher passes the same flags to every process.
@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable
+from pathlib import Path
 
 import zenoh
 
-from proto.bus import DEFAULT_ROUTER_ENDPOINT, BusConfig, ServiceRuntime
+from proto.bus import DEFAULT_DATA_DIR, DEFAULT_ROUTER_ENDPOINT, BusConfig, ServiceRuntime
 from proto.observe import DEFAULT_METRICS_HOST, configure_logging, logger
 
 
@@ -35,6 +36,13 @@ def add_service_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--metrics-host", default=DEFAULT_METRICS_HOST, help="address /metrics binds to"
     )
+    parser.add_argument(
+        "--data-dir",
+        type=Path,
+        default=DEFAULT_DATA_DIR,
+        help=f"the site's data folder; job stores go in <data-dir>/<service>/ "
+        f"(default {DEFAULT_DATA_DIR}/, relative to the working directory)",
+    )
 
 
 def bus_from_args(args: argparse.Namespace) -> BusConfig:
@@ -48,6 +56,12 @@ def bus_from_args(args: argparse.Namespace) -> BusConfig:
 def metrics_port_from_args(args: argparse.Namespace) -> int | None:
     port: int = args.metrics_port
     return None if port < 0 else port
+
+
+def data_dir_from_args(args: argparse.Namespace) -> Path:
+    """The data folder, made absolute so the logs name the file that is used."""
+    data_dir: Path = args.data_dir
+    return data_dir.resolve()
 
 
 def run_or_exit(runtime: ServiceRuntime) -> int:
@@ -66,7 +80,8 @@ def service_main(
 ) -> int:
     """What every ``python -m services.<name>`` does: flags, JSON logs, serve until stopped.
 
-    ``build(site, bus, metrics_port, metrics_host)`` returns the service's runtime.
+    ``build(site, bus, metrics_port, metrics_host)`` returns the service's runtime; its job
+    store goes under ``--data-dir`` unless ``build`` named a folder itself.
     """
     parser = argparse.ArgumentParser(
         prog=f"python -m services.{service}",
@@ -76,4 +91,6 @@ def service_main(
     args = parser.parse_args(argv)
     configure_logging(service)
     runtime = build(args.site, bus_from_args(args), metrics_port_from_args(args), args.metrics_host)
+    if runtime.data_dir is None:
+        runtime.data_dir = data_dir_from_args(args)
     return run_or_exit(runtime)

@@ -137,6 +137,11 @@ class ServiceInfo(Message):
 
 
 JobState = Literal["queued", "running", "done", "failed", "interrupted"]
+"""queued -> running -> done | failed; a job left queued or running by a stopped or crashed
+process is ``interrupted``. Submitting a failed or interrupted job again runs it again."""
+
+JOB_ID_PATTERN: Final[str] = r"^[A-Za-z0-9_.\-]+$"
+"""A job id is one key chunk: ``{service}-{16 hex digits of the request hash}``."""
 
 
 class JobStatus(Message):
@@ -149,6 +154,9 @@ class JobStatus(Message):
     message: str = ""
     created_unix_s: float
     updated_unix_s: float
+    procedure: str = ""
+    stage: str = ""
+    error: ErrorReply | None = Field(default=None, description="why the job failed, if it did")
 
 
 class Progress(Message):
@@ -158,6 +166,37 @@ class Progress(Message):
     stage: str
     fraction_done: float = Field(ge=0.0, le=1.0)
     message: str = ""
+    state: JobState = "running"
+
+
+class JobSubmitted(Message):
+    """The immediate answer to a job's submit query: where to follow it and fetch its result.
+
+    ``from_store`` is true when the store already held this job (done, or still queued or
+    running from an earlier submit) and nothing new was started.
+    """
+
+    job_id: str = Field(pattern=JOB_ID_PATTERN)
+    state: JobState
+    from_store: bool
+
+
+class JobQuery(Message):
+    """Names one job (procedures ``job_status`` and ``job_result``)."""
+
+    job_id: str = Field(pattern=JOB_ID_PATTERN)
+
+
+class JobResult(Message):
+    """A finished job: its status and either its result or its error.
+
+    ``result`` is the msgpack encoding of the job procedure's result type; the client's
+    ``wait`` decodes it into that type. The job's result key answers with the decoded form.
+    """
+
+    status: JobStatus
+    result: bytes | None = None
+    error: ErrorReply | None = None
 
 
 class VoxelGrid(Message):

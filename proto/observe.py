@@ -80,6 +80,67 @@ def rpc_metrics(service: str, registry: CollectorRegistry | None = None) -> RpcM
     return RpcMetrics(reg, requests, errors, latency, up, in_flight)
 
 
+JOB_DURATION_BUCKETS_S: Final[tuple[float, ...]] = (
+    0.1,
+    1.0,
+    10.0,
+    60.0,
+    300.0,
+    900.0,
+    1800.0,
+    3600.0,
+    7200.0,
+    14400.0,
+)
+"""Job duration buckets: sub-second test jobs up to training and village builds of hours."""
+
+
+@dataclass
+class JobMetrics:
+    """The long-work metrics of a service that serves jobs (same registry as its RPC metrics).
+
+    ``submits`` answers: started (a new job), resumed (a failed or interrupted one run again),
+    from_store (done or still in flight: nothing new started). ``finished`` outcomes: done,
+    failed, interrupted.
+    """
+
+    submits: Counter
+    finished: Counter
+    running: Gauge
+    queued: Gauge
+    duration: Histogram
+
+
+def job_metrics(service: str, registry: CollectorRegistry) -> JobMetrics:
+    """Create the job metrics for one service in its registry."""
+    submits = Counter(
+        "lt_job_submits",
+        "Job submits, by procedure and answer (started, resumed, from_store).",
+        ["service", "procedure", "answer"],
+        registry=registry,
+    )
+    finished = Counter(
+        "lt_jobs",
+        "Job runs finished, by procedure and outcome (done, failed, interrupted).",
+        ["service", "procedure", "outcome"],
+        registry=registry,
+    )
+    running = Gauge("lt_jobs_running", "Jobs running now.", ["service"], registry=registry)
+    queued = Gauge(
+        "lt_jobs_queued", "Jobs waiting for a job worker.", ["service"], registry=registry
+    )
+    duration = Histogram(
+        "lt_job_duration_seconds",
+        "Time a job's work ran, from start to done, failed or interrupted.",
+        ["service", "procedure"],
+        buckets=JOB_DURATION_BUCKETS_S,
+        registry=registry,
+    )
+    running.labels(service=service).set(0)
+    queued.labels(service=service).set(0)
+    return JobMetrics(submits, finished, running, queued, duration)
+
+
 def serve_metrics(registry: CollectorRegistry, port: int, host: str = DEFAULT_METRICS_HOST) -> Any:
     """Serve ``/metrics`` on ``host:port`` (0 picks a free port); returns the HTTP server."""
     server, _thread = start_http_server(port, addr=host, registry=registry)
