@@ -109,8 +109,8 @@ STRUCTURES: Final[tuple[StructureSpec, ...]] = (
         "C-pod",
         1324,
         "",
-        "a two-cell-thick C in elevation (floor, rounded back, roof) open to +x, extruded "
-        "20 cells deep; 14 x 20 x 12 cells",
+        "a two-cell-thick C in elevation (floor, rounded lower bend, back, cantilevered "
+        "roof) open to +x, extruded 20 cells deep; 16 x 20 x 12 cells",
     ),
     StructureSpec(
         "covered-shelter",
@@ -317,23 +317,24 @@ def _single_layer() -> list[CellMesh]:
 
 
 def _c_pod() -> list[CellMesh]:
-    """A pod whose elevation is a C: floor, rounded back, roof, open to +x.
+    """A pod whose elevation is a C: floor, back, roof, open to +x.
 
-    Shell two cells thick; the back turns into floor and roof through quarter rings of outer
-    radius 4 (inner 2). Overall 14 long, 12 high (60 cm clear inside), extruded 20 deep.
-    68 cells per slice, so 1360 against the table's 1324 (+2.7 %).
+    Shell two cells thick; the back turns into the floor through a quarter ring of outer
+    radius 4 (inner 2), and meets the roof in a square corner, so the roof cantilevers 10
+    cells from the back wall's top and the planner corbels it out with staggers hung from the
+    course behind (a longer roof fails the force balance at T_snap = 40 N). 16 long with a
+    porch in front, 12 high (60 cm clear inside), roof 10 long, extruded 20 deep: 66 cells a
+    slice, 1320 against the table's 1324 (-0.3 %).
     """
-    t, r, h, length, depth = 2, 4, 12, 14, 20
+    t, r, h, length, roof, depth = 2, 4, 12, 16, 10, 20
     occ = _grid(length, depth, h)
     occ[r:length, :, 0:t] = True  # floor
-    occ[r:length, :, h - t : h] = True  # roof
-    occ[0:t, :, r : h - r] = True  # back
+    occ[0:roof, :, h - t : h] = True  # roof
+    occ[0:t, :, r : h - t] = True  # back
     pieces = grid_pieces(occ)
     n = arc_segments(r, 90.0)
-    bends = band(arc(r, r, r - t, 180.0, 270.0, n), arc(r, r, r, 180.0, 270.0, n))
-    bends += band(arc(r, h - r, r - t, 90.0, 180.0, n), arc(r, h - r, r, 90.0, 180.0, n))
-    pieces.append(prism_xz(bends[: len(bends) // 2], 0.0, float(depth)))
-    pieces.append(prism_xz(bends[len(bends) // 2 :], 0.0, float(depth)))
+    bend = band(arc(r, r, r - t, 180.0, 270.0, n), arc(r, r, r, 180.0, 270.0, n))
+    pieces.append(prism_xz(bend, 0.0, float(depth)))
     return pieces
 
 

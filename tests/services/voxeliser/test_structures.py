@@ -269,9 +269,12 @@ def test_c_pod_is_a_c_open_to_the_front() -> None:
     nx, ny, nz = occ.shape
     section = occ[:, ny // 2, :]
     front = section[nx - 1, :]
-    assert front[0] and front[nz - 1] and not front[2 : nz - 2].any()
+    assert front[0] and not front[2:].any()  # the porch: floor only
+    roof_front = section[9, :]
+    assert roof_front[0] and roof_front[nz - 1] and not roof_front[2 : nz - 2].any()
+    assert not section[10:, nz - 2 :].any()  # the roof ends 10 cells out
     back = section[0, :]
-    assert back[nz // 2] and not back[0] and not back[nz - 1]  # rounded corners
+    assert back[nz // 2] and not back[0] and back[nz - 1]  # rounded below, square above
     assert not section[3 : nx - 1, 2 : nz - 2].any()  # hollow inside
     assert (occ == occ[:, :1, :]).all()  # the same C all along y
 

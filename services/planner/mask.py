@@ -1,0 +1,499 @@
+"""The action mask of Appendix B.4: which placements of a table are legal in a build state.
+
+A placement is legal only if it passes all six predicates:
+
+1. **No overlap**: no cell of it is already filled.
+2. **Column clear**: in every column of its footprint nothing is filled above its own top cell
+   in that column, so the arm can bring it straight down.
+3. **Layer order**: the layer just below its lowest cell holds no unfilled required cell.
+4. **Stagger safety**: no cell of an upper course that its own lower course does not cover
+   sits over an unfilled required cell, which it would seal off.
+5. **Support**: at least one of its cells rests on the floor (where the workspace's floor
+   carries it) or on a filled cell directly below that is not its own.
+6. **Residual guard**: it leaves no unfillable residue in the layers it touches. Every block
+   course is a union of 2-wide rectangles with an even number of cells, half on each colour
+   of the layer's checkerboard, so after the placement every unfilled required cell next to
+   it must lie in a 2x2 window of free allowed cells (no one-cell-wide slit), and, in a layer
+   without optional scaffold, each 4-connected region of unfilled required cells it borders
+   must hold an even number of cells, as many on each colour. These are necessary conditions
+   for the layer to be finished, checked only on the regions the placement changes.
+
+``required`` are the cells the build must cover (the target); ``allowed`` the cells a block may
+occupy (the target, plus any scaffold a grown target offers, §3.4). ``legal_fast`` is a numba
+kernel over precomputed per-placement tables; ``legal_reference`` states each predicate in
+plain Python on cell sets, and the tests check that the two agree on random states.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from services.planner.placements import PlacementTable, unravel
+
+
+@dataclass(frozen=True)
+class MaskTables:
+    """Per-placement data the kernel reads, all int64, padded with a large negative value.
+
+    cols, col_tops: (n, k) the footprint columns (x * W + y) and the placement's top z in each.
+    seats: (n, k) for every cell whose cell below is not its own: that cell's linear index, or
+    -1 - (x * W + y) when it sits on the floor. seals: (n, k) the cells below upper-course
+    cells not over its own lower course. z_lo, z_hi: (n,) its lowest and highest layer.
+    """
+
+    cols: NDArray[np.int64]
+    col_tops: NDArray[np.int64]
+    n_cols: NDArray[np.int64]
+    seats: NDArray[np.int64]
+    n_seats: NDArray[np.int64]
+    seals: NDArray[np.int64]
+    n_seals: NDArray[np.int64]
+    z_lo: NDArray[np.int64]
+    z_hi: NDArray[np.int64]
+
+
+_PAD = np.iinfo(np.int64).min
+
+TILE_CHECK_MAX_CELLS = 256
+"""Largest free region (cells of one layer) the residual guard tiles exactly; larger regions
+get only the necessary parity, colour and slit tests."""
+
+TILE_CHECK_NODE_BUDGET = 4000
+"""Rectangles the exact tiling of one region may try before the guard gives it the benefit of
+the doubt (counts as tileable)."""
+
+RECTANGLES = np.array([[2, 2], [2, 3], [3, 2], [2, 4], [4, 2]], dtype=np.int64)
+"""(dx, dy) sizes of the rectangles every block course is a union of: a 2x8 or 2x12 chain
+course is 2x4s end to end, the cross stagger's course a 3x2."""
+
+
+def _pad(rows: list[list[int]]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    width = max([len(r) for r in rows] + [1])
+    out = np.full((len(rows), width), _PAD, dtype=np.int64)
+    for i, r in enumerate(rows):
+        out[i, : len(r)] = r
+    return out, np.array([len(r) for r in rows], dtype=np.int64)
+
+
+def mask_tables(table: PlacementTable) -> MaskTables:
+    """Precompute the kernel's per-placement data for ``table``."""
+    W = table.size
+    cols: list[list[int]] = []
+    tops: list[list[int]] = []
+    seats: list[list[int]] = []
+    seals: list[list[int]] = []
+    z_lo = np.zeros(len(table), dtype=np.int64)
+    z_hi = np.zeros(len(table), dtype=np.int64)
+    for i in range(len(table)):
+        cells = table.cells_xyz(i)
+        own = {tuple(c) for c in cells.tolist()}
+        column_top: dict[tuple[int, int], int] = {}
+        lowest_in_column: dict[tuple[int, int], int] = {}
+        for x, y, z in own:
+            column_top[(x, y)] = max(column_top.get((x, y), -1), z)
+            lowest_in_column[(x, y)] = min(lowest_in_column.get((x, y), W), z)
+        z_min = int(cells[:, 2].min())
+        cols.append([x * W + y for x, y in column_top])
+        tops.append(list(column_top.values()))
+        seat_row: list[int] = []
+        seal_row: list[int] = []
+        for x, y, z in sorted(own):
+            if (x, y, z - 1) in own:
+                continue
+            seat_row.append(-1 - (x * W + y) if z == 0 else (x * W + y) * W + z - 1)
+            if z > z_min:  # an upper-course cell with no cell of its own below
+                seal_row.append((x * W + y) * W + z - 1)
+        seats.append(seat_row)
+        seals.append(seal_row)
+        z_lo[i] = z_min
+        z_hi[i] = int(cells[:, 2].max())
+    cols_a, n_cols = _pad(cols)
+    tops_a, _ = _pad(tops)
+    seats_a, n_seats = _pad(seats)
+    seals_a, n_seals = _pad(seals)
+    return MaskTables(cols_a, tops_a, n_cols, seats_a, n_seats, seals_a, n_seals, z_lo, z_hi)
+
+
+@numba.njit(cache=True)
+def _free(
+    c: int, allowed: NDArray[np.bool_], occ: NDArray[np.bool_], blk: NDArray[np.bool_]
+) -> bool:
+    return allowed[c] and not occ[c] and not blk[c]
+
+
+@numba.njit(cache=True)
+def _in_free_window(
+    x: int, y: int, z: int, W: int,
+    allowed: NDArray[np.bool_], occ: NDArray[np.bool_], blk: NDArray[np.bool_],
+) -> bool:  # fmt: skip
+    for dx in (-1, 0):
+        for dy in (-1, 0):
+            x0, y0 = x + dx, y + dy
+            if x0 < 0 or y0 < 0 or x0 + 1 >= W or y0 + 1 >= W:
+                continue
+            ok = True
+            for ex in (0, 1):
+                for ey in (0, 1):
+                    if not _free(((x0 + ex) * W + y0 + ey) * W + z, allowed, occ, blk):
+                        ok = False
+            if ok:
+                return True
+    return False
+
+
+@numba.njit(cache=True)
+def _tileable(
+    region: NDArray[np.int64], n: int, W: int, rects: NDArray[np.int64], budget: int
+) -> bool:
+    """Exact cover of the region's cells (x * W + y, first n of ``region``) by ``rects``.
+
+    Depth-first on bit rows (one int64 of y bits per x): the first uncovered cell in (x, y)
+    order must be some rectangle's minimum corner."""
+    if n == 0:
+        return True
+    if n % 2:
+        return False
+    rows = np.zeros(W, dtype=np.int64)
+    for k in range(n):
+        rows[region[k] // W] |= np.int64(1) << (region[k] % W)
+    max_depth = n // 4 + 1
+    depth_x = np.empty(max_depth, dtype=np.int64)
+    depth_y = np.empty(max_depth, dtype=np.int64)
+    depth_rect = np.empty(max_depth, dtype=np.int64)
+    x = 0
+    while rows[x] == 0:
+        x += 1
+    y = 0
+    while not (rows[x] >> y) & 1:
+        y += 1
+    depth = 0
+    depth_x[0], depth_y[0], depth_rect[0] = x, y, -1
+    nodes = 0
+    while True:
+        cx, cy, r = depth_x[depth], depth_y[depth], depth_rect[depth]
+        if r >= 0:  # lift the rectangle tried last at this depth
+            m = ((np.int64(1) << rects[r, 1]) - 1) << cy
+            for ex in range(rects[r, 0]):
+                rows[cx + ex] |= m
+        r += 1
+        while r < rects.shape[0]:
+            sx, sy = rects[r, 0], rects[r, 1]
+            if cx + sx <= W and cy + sy <= W:
+                m = ((np.int64(1) << sy) - 1) << cy
+                fits = True
+                for ex in range(sx):
+                    if rows[cx + ex] & m != m:
+                        fits = False
+                        break
+                if fits:
+                    break
+            r += 1
+        if r == rects.shape[0]:
+            if depth == 0:
+                return False
+            depth -= 1
+            continue
+        depth_rect[depth] = r
+        m = ((np.int64(1) << rects[r, 1]) - 1) << cy
+        for ex in range(rects[r, 0]):
+            rows[cx + ex] &= ~m
+        nodes += 1
+        if nodes > budget:
+            return True
+        x = cx
+        while x < W and rows[x] == 0:
+            x += 1
+        if x == W:
+            return True
+        y = 0
+        while not (rows[x] >> y) & 1:
+            y += 1
+        depth += 1
+        depth_x[depth], depth_y[depth], depth_rect[depth] = x, y, -1
+
+
+@numba.njit(cache=True)
+def _residual_ok(
+    i: int, cells: NDArray[np.int64], n_cells: NDArray[np.int64],
+    z_lo: NDArray[np.int64], z_hi: NDArray[np.int64], W: int,
+    occ: NDArray[np.bool_], required: NDArray[np.bool_], allowed: NDArray[np.bool_],
+    parity_layer: NDArray[np.bool_], blk: NDArray[np.bool_], stamp: NDArray[np.int64],
+    stack: NDArray[np.int64], counter: NDArray[np.int64], region: NDArray[np.int64],
+    rects: NDArray[np.int64], max_cells: int, budget: int,
+) -> bool:  # fmt: skip
+    for k in range(n_cells[i]):
+        blk[cells[i, k]] = True
+    ok = True
+    for z in range(z_lo[i], z_hi[i] + 1):
+        counter[0] += 1
+        mark = counter[0]
+        for k in range(n_cells[i]):
+            c = cells[i, k]
+            if c % W != z:
+                continue
+            cx, cy = c // (W * W), (c // W) % W
+            for nb in range(4):
+                nx = cx + (1 if nb == 0 else -1 if nb == 1 else 0)
+                ny = cy + (1 if nb == 2 else -1 if nb == 3 else 0)
+                if nx < 0 or ny < 0 or nx >= W or ny >= W:
+                    continue
+                start = (nx * W + ny) * W + z
+                if stamp[nx * W + ny] == mark or not required[start] or occ[start] or blk[start]:
+                    continue
+                # flood the region of unfilled required cells that holds ``start``
+                stamp[nx * W + ny] = mark
+                top = 0
+                stack[0] = nx * W + ny
+                top = 1
+                area = 0
+                colour = 0
+                while top > 0:
+                    top -= 1
+                    xy = stack[top]
+                    x, y = xy // W, xy % W
+                    region[area] = xy
+                    area += 1
+                    colour += 1 if (x + y) % 2 == 0 else -1
+                    if not _in_free_window(x, y, z, W, allowed, occ, blk):
+                        ok = False
+                        break
+                    for nb2 in range(4):
+                        mx = x + (1 if nb2 == 0 else -1 if nb2 == 1 else 0)
+                        my = y + (1 if nb2 == 2 else -1 if nb2 == 3 else 0)
+                        if mx < 0 or my < 0 or mx >= W or my >= W:
+                            continue
+                        m = (mx * W + my) * W + z
+                        if stamp[mx * W + my] == mark or not required[m] or occ[m] or blk[m]:
+                            continue
+                        stamp[mx * W + my] = mark
+                        stack[top] = mx * W + my
+                        top += 1
+                if ok and parity_layer[z] and (area % 2 != 0 or colour != 0):
+                    ok = False
+                if (
+                    ok and parity_layer[z] and area <= max_cells
+                    and not _tileable(region, area, W, rects, budget)
+                ):  # fmt: skip
+                    ok = False
+                if not ok:
+                    break
+            if not ok:
+                break
+        if not ok:
+            break
+    for k in range(n_cells[i]):
+        blk[cells[i, k]] = False
+    return ok
+
+
+@numba.njit(cache=True)
+def _legal_kernel(
+    cells: NDArray[np.int64], n_cells: NDArray[np.int64],
+    cols: NDArray[np.int64], col_tops: NDArray[np.int64], n_cols: NDArray[np.int64],
+    seats: NDArray[np.int64], n_seats: NDArray[np.int64],
+    seals: NDArray[np.int64], n_seals: NDArray[np.int64],
+    z_lo: NDArray[np.int64], z_hi: NDArray[np.int64], W: int,
+    occ: NDArray[np.bool_], top: NDArray[np.int64], layer_left: NDArray[np.int64],
+    required: NDArray[np.bool_], allowed: NDArray[np.bool_], floor: NDArray[np.bool_],
+    parity_layer: NDArray[np.bool_], guard: bool, out: NDArray[np.bool_],
+) -> int:  # fmt: skip
+    blk = np.zeros(W * W * W, dtype=np.bool_)
+    stamp = np.zeros(W * W, dtype=np.int64)
+    stack = np.empty(W * W, dtype=np.int64)
+    counter = np.zeros(1, dtype=np.int64)
+    region = np.empty(W * W, dtype=np.int64)
+    n_legal = 0
+    for i in range(cells.shape[0]):
+        out[i] = False
+        z0 = z_lo[i]
+        if z0 > 0 and layer_left[z0 - 1] != 0:  # 3. layer order
+            continue
+        bad = False
+        for k in range(n_cells[i]):  # 1. no overlap
+            if occ[cells[i, k]]:
+                bad = True
+                break
+        if bad:
+            continue
+        for k in range(n_cols[i]):  # 2. column clear
+            if top[cols[i, k]] > col_tops[i, k]:
+                bad = True
+                break
+        if bad:
+            continue
+        for k in range(n_seals[i]):  # 4. stagger safety
+            s = seals[i, k]
+            if required[s] and not occ[s]:
+                bad = True
+                break
+        if bad:
+            continue
+        supported = False
+        for k in range(n_seats[i]):  # 5. support
+            s = seats[i, k]
+            if (s < 0 and floor[-1 - s]) or (s >= 0 and occ[s]):
+                supported = True
+                break
+        if not supported:
+            continue
+        if guard and not _residual_ok(  # 6. residual guard
+            i, cells, n_cells, z_lo, z_hi, W, occ, required, allowed, parity_layer,
+            blk, stamp, stack, counter, region, RECTANGLES, TILE_CHECK_MAX_CELLS,
+            TILE_CHECK_NODE_BUDGET,
+        ):  # fmt: skip
+            continue
+        out[i] = True
+        n_legal += 1
+    return n_legal
+
+
+def legal_fast(
+    table: PlacementTable,
+    tables: MaskTables,
+    occ: NDArray[np.bool_],
+    top: NDArray[np.int64],
+    layer_left: NDArray[np.int64],
+    required: NDArray[np.bool_],
+    allowed: NDArray[np.bool_],
+    floor: NDArray[np.bool_],
+    parity_layer: NDArray[np.bool_],
+    guard: bool = True,
+) -> NDArray[np.bool_]:
+    """(n,) bool legality of every placement; arrays flat as ``BuildState`` keeps them."""
+    out = np.zeros(len(table), dtype=bool)
+    _legal_kernel(
+        table.cells, table.n_cells, tables.cols, tables.col_tops, tables.n_cols,
+        tables.seats, tables.n_seats, tables.seals, tables.n_seals, tables.z_lo, tables.z_hi,
+        table.size, occ, top, layer_left, required, allowed, floor, parity_layer, guard, out,
+    )  # fmt: skip
+    return out
+
+
+def legal_reference(
+    table: PlacementTable,
+    occ3: NDArray[np.bool_],
+    required3: NDArray[np.bool_],
+    allowed3: NDArray[np.bool_],
+    floor2: NDArray[np.bool_],
+    guard: bool = True,
+) -> NDArray[np.bool_]:
+    """The six predicates in plain Python on (W, W, W) / (W, W) arrays: the fast path's oracle."""
+    W = table.size
+    out = np.zeros(len(table), dtype=bool)
+    filled: set[tuple[int, int, int]] = {(x, y, z) for x, y, z in np.argwhere(occ3).tolist()}
+    need: set[tuple[int, int, int]] = {
+        (x, y, z) for x, y, z in np.argwhere(required3 & ~occ3).tolist()
+    }
+    for i in range(len(table)):
+        cells = [tuple(c) for c in unravel(table.cells[i, : table.n_cells[i]], W).tolist()]
+        own = set(cells)
+        z0 = min(c[2] for c in cells)
+        if any(c[2] == z0 - 1 for c in need):
+            continue
+        if own & filled:
+            continue
+        if any(
+            (x, y) == (fx, fy) and fz > max(c[2] for c in cells if c[:2] == (x, y))
+            for x, y, _ in cells
+            for fx, fy, fz in filled
+        ):
+            continue
+        uppers = [(x, y, z) for x, y, z in cells if z > z0 and (x, y, z - 1) not in own]
+        if any((x, y, z - 1) in need for x, y, z in uppers):
+            continue
+        seated = [(x, y, z) for x, y, z in cells if (x, y, z - 1) not in own]
+        if not any(
+            (z == 0 and floor2[x, y]) or (z > 0 and (x, y, z - 1) in filled) for x, y, z in seated
+        ):
+            continue
+        if guard and not _reference_residual_ok(own, filled, need, required3, allowed3, W):
+            continue
+        out[i] = True
+    return out
+
+
+def _reference_residual_ok(
+    own: set[tuple[int, int, int]],
+    filled: set[tuple[int, int, int]],
+    need: set[tuple[int, int, int]],
+    required3: NDArray[np.bool_],
+    allowed3: NDArray[np.bool_],
+    W: int,
+) -> bool:
+    after_need = need - own
+    after_filled = filled | own
+
+    def free(x: int, y: int, z: int) -> bool:
+        inside = 0 <= x < W and 0 <= y < W
+        return inside and bool(allowed3[x, y, z]) and (x, y, z) not in after_filled
+
+    for z in sorted({c[2] for c in own}):
+        layer_has_scaffold = bool(np.any(allowed3[:, :, z] & ~required3[:, :, z]))
+        seeds = {
+            (x + dx, y + dy, z)
+            for x, y, zz in own
+            if zz == z
+            for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1))
+        } & after_need
+        seen: set[tuple[int, int, int]] = set()
+        for seed in sorted(seeds):
+            if seed in seen:
+                continue
+            region = {seed}
+            frontier = [seed]
+            while frontier:
+                x, y, _ = frontier.pop()
+                for n in ((x + 1, y, z), (x - 1, y, z), (x, y + 1, z), (x, y - 1, z)):
+                    if n in after_need and n not in region:
+                        region.add(n)
+                        frontier.append(n)
+            seen |= region
+            for x, y, _ in region:
+                windows = [
+                    all(free(x0 + ex, y0 + ey, z) for ex in (0, 1) for ey in (0, 1))
+                    for x0 in (x - 1, x)
+                    for y0 in (y - 1, y)
+                ]
+                if not any(windows):
+                    return False
+            if not layer_has_scaffold:
+                black = sum(1 for x, y, _ in region if (x + y) % 2 == 0)
+                if len(region) % 2 or 2 * black != len(region):
+                    return False
+                if len(region) <= TILE_CHECK_MAX_CELLS and not _reference_tileable(
+                    {(x, y) for x, y, _ in region}
+                ):
+                    return False
+    return True
+
+
+def _reference_tileable(region: set[tuple[int, int]]) -> bool:
+    """Exact cover of ``region`` by RECTANGLES, recursive, with the kernel's node budget."""
+    nodes = 0
+
+    class _Budget(Exception):
+        pass
+
+    def cover(left: frozenset[tuple[int, int]]) -> bool:
+        nonlocal nodes
+        if not left:
+            return True
+        cx, cy = min(left)
+        for sx, sy in RECTANGLES.tolist():
+            rect = {(cx + ex, cy + ey) for ex in range(sx) for ey in range(sy)}
+            if rect <= left:
+                nodes += 1
+                if nodes > TILE_CHECK_NODE_BUDGET:
+                    raise _Budget
+                if cover(left - rect):
+                    return True
+        return False
+
+    try:
+        return cover(frozenset(region))
+    except _Budget:
+        return True
