@@ -7,7 +7,11 @@ unfinished layer (the one that the fewest legal placements cover, Algorithm X's 
 those placements best-first by the reward's own preferences (a longer stagger chain, then a
 larger block), and backtracks on a dead end, within a node budget and a time limit.
 
-The placements covering that cell come first, then every other legal placement: a cell whose
+After each placement a lookahead backs off at once when some required cell of the layers it
+touches has no cover left that could ever be placed (doomed: each overlaps a filled cell, is
+blocked from above or can never be seated), the trap an eave or a cantilever deck sets when
+the cells it must hang from are filled the wrong way. The placements covering that cell come
+first, then every other legal placement: a cell whose
 cover is illegal now (stagger safety waiting for a neighbour, as on a cantilever's deck) may
 become coverable later, so restricting the branch to it would lose builds. States are
 remembered by a Zobrist hash of the filled cells, so a dead state reached again by commuting
@@ -21,6 +25,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Final
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -64,6 +69,89 @@ class SearchResult:
     legal_counts: list[int] = field(default_factory=list)
 
 
+@dataclass(frozen=True)
+class Covers:
+    """For each cell, the placements that cover it (CSR: ``rows[start[c]:start[c + 1]]``),
+    and which placements could ever be seated (some cell below them is the floor or a cell a
+    block may fill): the data of the search's doomed-cell lookahead."""
+
+    start: NDArray[np.int64]
+    rows: NDArray[np.int64]
+    seatable: NDArray[np.bool_]
+
+
+def covers(ws: Workspace) -> Covers:
+    t = ws.table
+    n = len(t)
+    owner = np.repeat(np.arange(n, dtype=np.int64), t.n_cells)
+    flat = t.cells[t.cells >= 0]
+    order = np.argsort(flat, kind="stable")
+    counts = np.bincount(flat, minlength=ws.size**3)
+    start = np.zeros(ws.size**3 + 1, dtype=np.int64)
+    np.cumsum(counts, out=start[1:])
+    allowed = ws.allowed.reshape(-1)
+    floor = ws.floor.reshape(-1)
+    seats = ws.tables.seats
+    valid = np.arange(seats.shape[1])[None, :] < ws.tables.n_seats[:, None]
+    on_floor = (seats < 0) & valid
+    on_cell = (seats >= 0) & valid
+    floor_ok = np.where(on_floor, floor[np.where(on_floor, -1 - seats, 0)], False)
+    cell_ok = np.where(on_cell, allowed[np.where(on_cell, seats, 0)], False)
+    seatable: NDArray[np.bool_] = np.asarray((floor_ok | cell_ok).any(axis=1), dtype=bool)
+    return Covers(start, owner[order], seatable)
+
+
+@numba.njit(cache=True)
+def _doomed(
+    start: NDArray[np.int64], rows: NDArray[np.int64], seatable: NDArray[np.bool_],
+    cells: NDArray[np.int64], n_cells: NDArray[np.int64], cols: NDArray[np.int64],
+    col_tops: NDArray[np.int64], n_cols: NDArray[np.int64], occ: NDArray[np.bool_],
+    top: NDArray[np.int64], required: NDArray[np.bool_], z_from: int, z_to: int, W: int,
+) -> bool:  # fmt: skip
+    """True when some unfilled required cell in layers z_from..z_to has no cover left that
+    could still be placed: each overlaps a filled cell, has a filled cell above it in one of
+    its columns (neither ever clears) or can never be seated."""
+    for x in range(W):
+        for y in range(W):
+            for z in range(z_from, z_to + 1):
+                c = (x * W + y) * W + z
+                if not required[c] or occ[c]:
+                    continue
+                alive = False
+                for k in range(start[c], start[c + 1]):
+                    p = rows[k]
+                    if not seatable[p]:
+                        continue
+                    ok = True
+                    for j in range(n_cells[p]):
+                        if occ[cells[p, j]]:
+                            ok = False
+                            break
+                    if ok:
+                        for j in range(n_cols[p]):
+                            if top[cols[p, j]] > col_tops[p, j]:
+                                ok = False
+                                break
+                    if ok:
+                        alive = True
+                        break
+                if not alive:
+                    return True
+    return False
+
+
+def doomed(state: BuildState, cov: Covers, z_from: int, z_to: int) -> bool:
+    """Whether the state leaves a required cell in layers z_from..z_to that nothing can fill."""
+    t, mt = state.ws.table, state.ws.tables
+    required = state.ws.required.reshape(-1)
+    z_top = min(z_to, t.size - 1)
+    found: bool = _doomed(
+        cov.start, cov.rows, cov.seatable, t.cells, t.n_cells, mt.cols, mt.col_tops,
+        mt.n_cols, state.occ, state.top, required, z_from, z_top, t.size,
+    )  # fmt: skip
+    return bool(found)
+
+
 def preference(ws: Workspace) -> NDArray[np.int64]:
     """(n,) rank of each placement, higher first: stagger role, then cells."""
     t = ws.table
@@ -102,6 +190,7 @@ def search_plan(ws: Workspace, settings: SearchSettings | None = None) -> Search
     settings = settings or SearchSettings()
     t0 = time.perf_counter()
     rank = preference(ws)
+    cov = covers(ws)
     state = BuildState(ws)
     zobrist = np.random.default_rng(0).integers(0, 2**63, size=ws.size**3, dtype=np.int64)
     h = 0
@@ -138,6 +227,12 @@ def search_plan(ws: Workspace, settings: SearchSettings | None = None) -> Search
         state.place(options[k])
         h = h_next
         nodes += 1
+        z_lo = int(ws.tables.z_lo[options[k]])
+        if doomed(state, cov, z_lo, z_lo + 1):
+            dead.add(h)
+            h ^= int(np.bitwise_xor.reduce(zobrist[state.cells_of(state.undo())]))
+            backtracks += 1
+            continue
         legal = state.legal()
         counts.append(int(legal.sum()))
         if state.coverage > best[0]:

@@ -142,7 +142,7 @@ STRUCTURES: Final[tuple[StructureSpec, ...]] = (
         2372,
         "twelve easy patches",
         "a 16x20 house, walls two thick and 14 courses with a door and five windows, under "
-        "a two-course 1:2 gable roof with closed gables and end eaves; 16 x 24 x 19 cells",
+        "a two-course 1:2 gable roof with closed gables and end eaves; 16 x 24 x 18 cells",
     ),
     StructureSpec(
         "enclosed-bench",
@@ -412,18 +412,26 @@ def _tiny_house_v1() -> list[CellMesh]:
     """The first tiny house: walls, door and windows under a gable roof.
 
     Walls 16x20, two thick, 14 courses (1.05 m), 4x8 door and five 4x4 windows. The roof is
-    a two-cell-thick chevron at slope 1:2 (flat over the wall tops, ridge 3 above the eaves'
-    soffit; a 1:2 line through cell corners never passes through a cell centre), running 2
-    cells past both gable walls; the gables are closed by triangles two thick. 2408 cells
-    against the table's 2372 (+1.5 %).
+    a two-cell-thick chevron at slope 1:2, flat for 3 cells over each wall top so that every
+    course of it is an even number of cells wide (a 3-wide course over the eaves has no block
+    that can hang it), rising 2 to a flat ridge 2 cells wide, running 2 cells past both gable
+    walls; the gables are closed two thick. 2384 cells against the table's 2372 (+0.5 %).
     """
     x, y, h = 16, 20, 14
     pieces = grid_pieces(_house_walls(x, y, h, (6, 10), 8, h), offset=(0, 2, 0))
-    mid, rise = x / 2, (x / 2 - 2) / 2
-    soffit = [(0.0, h), (2.0, h), (mid, h + rise), (x - 2.0, h), (float(x), h)]
+    flat, rise = 3.0, 2.0
+    run = 2.0 * rise
+    soffit = [
+        (0.0, h),
+        (flat, h),
+        (flat + run, h + rise),
+        (x - flat - run, h + rise),
+        (x - flat, h),
+        (float(x), h),
+    ]
     roof = band(soffit, [(px, pz + 2) for px, pz in soffit])
     pieces.append(prism_xz(roof, 0.0, float(y + 4)))
-    gable = band([(2.0, h), (mid, h), (x - 2.0, h)], soffit[1:4])
+    gable = band([(flat, h), (flat + run, h), (x - flat - run, h), (x - flat, h)], soffit[1:5])
     pieces.append(prism_xz(gable, 2.0, 4.0))
     pieces.append(prism_xz(gable, float(y), float(y + 2)))
     return pieces
