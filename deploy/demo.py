@@ -8,7 +8,10 @@ Each stage is a client of the bus and adds one section to ``report.html``:
 2. stability (§3.1): the six-block staircase of Figures 3.6 and 3.7 swept over T_snap, bare
    and with a robot on its top step, and StableLego's nine labelled structures in the LEGO model;
 3. patterns (§3.2.2): the default structure covered greedily and by the staggered MIP, each
-   layout analysed by the stability service; then supports (§3.2.1) under the greedy layout.
+   layout analysed by the stability service; then supports (§3.2.1) under the greedy layout;
+4. sequences (§3.3): the hardware cantilever of §5.3.3 and the default structure planned as
+   jobs by the masked MaskablePPO policy and by the search on the same mask, every prefix
+   certified by the stability service with the robot's weight where it stands to place.
 
 Later stages join here as they land, so the demo always shows the whole system as it is.
 """
@@ -27,6 +30,7 @@ from typing import Any, Final
 from prometheus_client.parser import text_string_to_metric_families
 from tqdm import tqdm
 
+from deploy.cli_planner import plan_summary, save_plan_picture
 from deploy.cli_stability import analyse_structure, unstable_voxels, verdict_cells
 from deploy.cli_voxel import voxelise_summary, write_voxel_outputs
 from deploy.pictures import contact_sheet
@@ -35,7 +39,7 @@ from proto.client import Client, connect
 from proto.evolver import SUPPORTS, SupportsRequest
 from proto.lattice import SNAP_FIT_FRESH_N
 from proto.messages import Empty
-from proto.planner import PATTERN, PatternRequest
+from proto.planner import PATTERN, PLAN, PatternRequest, PlanRequest
 from proto.procedures import info
 from proto.stability import (
     ANALYSE,
@@ -260,6 +264,37 @@ def pattern_stage(client: Client, out: Path) -> dict[str, Any]:
     return {"patterns": rows, "supports": supports}
 
 
+# -- stage 4: sequences -------------------------------------------------------------------
+
+PLAN_STRUCTURES: Final[tuple[str, ...]] = ("cantilever-half", DEFAULT_STRUCTURE)
+"""The structures the demo plans: the hardware cantilever (§5.3.3) and the default one."""
+
+PLAN_JOB_TIMEOUT_S: Final[float] = 900.0
+
+
+def plan_stage(client: Client, out: Path) -> dict[str, Any]:
+    """Each plan structure planned by rl and by search, as jobs; pictures of the orders."""
+    rows: list[dict[str, Any]] = []
+    for name in PLAN_STRUCTURES:
+        voxels = client.call(VOXELISE, VoxeliseRequest(structure=name))
+        for strategy in ("rl", "search"):
+            t0 = time.perf_counter()
+            reply = client.run_job(
+                PLAN,
+                PlanRequest(target=voxels.grid, name=name, strategy=strategy),
+                timeout_s=PLAN_JOB_TIMEOUT_S,
+            )
+            picture = save_plan_picture(reply, out / f"plan-{name}-{strategy}.png")
+            rows.append(
+                {
+                    **plan_summary(reply),
+                    "wall_s": time.perf_counter() - t0,
+                    "picture": picture.name,
+                }
+            )
+    return {"plans": rows}
+
+
 # -- the run ------------------------------------------------------------------------------
 
 
@@ -269,7 +304,7 @@ def run_demo(out: Path, progress: bool = True) -> dict[str, Any]:
     site = Site(
         name="demo", listen=(f"tcp/127.0.0.1:{free_loopback_port()}",), log_dir=out / "logs"
     )
-    bar = tqdm(total=5, desc="demo", unit="stage", file=sys.stderr, disable=not progress)
+    bar = tqdm(total=6, desc="demo", unit="stage", file=sys.stderr, disable=not progress)
     t_start = time.perf_counter()
     bar.set_postfix_str("starting the site")
     summary: dict[str, Any] = {"site": site.name, "report": str(out / "report.html")}
@@ -284,6 +319,9 @@ def run_demo(out: Path, progress: bool = True) -> dict[str, Any]:
             bar.update(1)
             bar.set_postfix_str("patterns")
             summary.update(pattern_stage(client, out))
+            bar.update(1)
+            bar.set_postfix_str("sequences")
+            summary.update(plan_stage(client, out))
             bar.update(1)
             requests = 0.0
             for service in ("voxeliser", "stability", "planner", "evolver"):
@@ -391,6 +429,44 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
             for r in summary["patterns"]
         ],
     )
+    plans = _table(
+        [
+            "structure",
+            "strategy",
+            "coverage",
+            "unstable voxels",
+            "buildable",
+            "blocks",
+            "stagger",
+            "patches",
+            "env steps",
+            "legal / step (median, p90)",
+            "plan s",
+            "certify s",
+        ],
+        [
+            [
+                r["name"],
+                r["strategy"],
+                f"{r['coverage']:.1%}",
+                r["unstable_voxels"],
+                "yes" if r["buildable"] else f"NO ({r['cause']})",
+                r["blocks"],
+                f"{r['stagger_fraction']:.0%}",
+                f"{r['patches']} ({r['unique_patches']} unique)",
+                r["env_steps"],
+                f"{r['legal_median']:g}, {r['legal_p90']:g}",
+                f"{r['plan_s']:.1f}",
+                f"{r['certify_s']:.1f}",
+            ]
+            for r in summary["plans"]
+        ],
+    )
+    plan_figures = "".join(
+        f"<figure><img src='{html.escape(r['picture'])}' width='960'><figcaption>"
+        f"{html.escape(r['name'])}, {html.escape(r['strategy'])}</figcaption></figure>"
+        for r in summary["plans"]
+    )
     path.write_text(
         "<!doctype html><meta charset='utf-8'><title>LatticeTwin demo</title>"
         "<style>body{font-family:sans-serif;max-width:1000px;margin:2em auto}"
@@ -414,6 +490,13 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
         f"<h2>Patterns (§3.2.2): {html.escape(DEFAULT_STRUCTURE)}, greedy layer by layer against "
         f"the staggered MIP, and supports (§3.2.1) under the greedy layout</h2>{patterns}"
         f"{support_table}<img src='patterns.png' width='960'>"
+        "<h2>Sequences (§3.3): build orders in which every prefix stands</h2>"
+        "<p>Each order comes from the planner's <code>plan</code> job: the masked MaskablePPO "
+        "policy (rl, Table B.1, warm-started from the cantilever) or the depth-first search on "
+        "the same placement table and mask; the buildability checker then replays it and the "
+        "stability service certifies every prefix with the robot standing where it places. "
+        "Orange: the newest block of each stage.</p>"
+        f"{plans}{plan_figures}"
     )
 
 
@@ -445,6 +528,13 @@ def summary_text(summary: dict[str, Any]) -> str:
         + "; supports under greedy: "
         + ", ".join(f"{r['mode']} {r['support_voxels']} voxels" for r in summary["supports"])
     )
+    lines += [
+        f"plan {r['name']} ({r['strategy']}): coverage {r['coverage']:.1%}, "
+        f"{r['unstable_voxels']} unstable voxels, "
+        f"{'buildable' if r['buildable'] else 'NOT buildable: ' + str(r['cause'])}, "
+        f"{r['blocks']} blocks, {r['env_steps']} env steps, {r['wall_s']:.1f} s"
+        for r in summary["plans"]
+    ]
     lines.append(f"whole run {summary['seconds']:.1f} s; report: {summary['report']}")
     return "\n".join(lines)
 

@@ -4,9 +4,29 @@ from __future__ import annotations
 
 import numpy as np
 
-from proto.messages import Structure
-from proto.planner import PatternReply, PatternRequest
+from proto.errors import ServiceError
+from proto.messages import BlockPlacement, Structure
+from proto.planner import PatchSummary, PatternReply, PatternRequest, PlanReply, PlanRequest
+from services.planner.buildability import CertifyOracle, RobotSetup, StateOracle
+from services.planner.executors import Executor
+from services.planner.learn import TrainSettings, describe
 from services.planner.patterns import greedy_layers, staggered_ilp
+from services.planner.plan import (
+    PlanOutcome,
+    PlanSettings,
+    ProgressFn,
+    plan_target,
+    pretrain_target,
+)
+from services.planner.registry import ModelRegistry
+from services.planner.search import SearchSettings
+from services.planner.tasks import PatchPlan, PatchTask
+
+
+class PlanningError(ServiceError):
+    """A plan request the planner cannot take (an empty or malformed target)."""
+
+    code = "bad_target"
 
 
 def handle_pattern(request: PatternRequest) -> PatternReply:
@@ -25,3 +45,176 @@ def handle_pattern(request: PatternRequest) -> PatternReply:
         mip_gap=result.mip_gap,
         aligned_joints=result.aligned_joints,
     )
+
+
+PRETRAIN_STRUCTURE = "pretrain-cantilever"
+"""The registry's name for the warm-start policy (§3.4.2: patch-trained targets warm-start
+from the cantilever checkpoint)."""
+
+
+def _unstable_voxels(outcome: PlanOutcome) -> int:
+    report = outcome.report
+    if report is None or report.cause != "unstable":
+        return 0
+    return outcome.unstable_voxels
+
+
+def _percentile(values: list[int], q: float) -> float:
+    return float(np.percentile(values, q)) if values else 0.0
+
+
+def warm_start_checkpoint(
+    registry: ModelRegistry, train: TrainSettings, executor: Executor
+) -> bytes:
+    """The cantilever policy from the registry, trained and registered first if missing."""
+    entry = registry.latest(PRETRAIN_STRUCTURE)
+    if entry is not None:
+        return entry.checkpoint()
+    req = pretrain_target()
+    task = PatchTask(-1, req, req, np.ones(req.shape[:2], dtype=bool), strategy="rl", train=train)
+    plan = executor.map([task])[0]
+    if not isinstance(plan, PatchPlan) or plan.checkpoint is None:
+        raise PlanningError(f"the warm-start cantilever could not be trained ({plan.stop})")
+    registry.register(
+        PRETRAIN_STRUCTURE,
+        {"recipe": "pretrain", **describe(train)},
+        0,
+        plan.env_steps,
+        plan.train_s,
+        {"coverage": plan.coverage, "stop": plan.stop},
+        plan.checkpoint,
+    )
+    return plan.checkpoint
+
+
+def plan_settings(request: PlanRequest, warm_start: bytes | None) -> PlanSettings:
+    train = TrainSettings(max_total_steps=request.max_env_steps)
+    return PlanSettings(
+        strategy=request.strategy,
+        seed=request.seed,
+        search=SearchSettings(request.node_budget, request.patch_time_limit_s),
+        train=train,
+        warm_start=warm_start,
+        robots=RobotSetup() if request.robots else RobotSetup(mode="none"),
+        certify=request.certify,
+    )
+
+
+def plan_reply(request: PlanRequest, outcome: PlanOutcome, models: list[str]) -> PlanReply:
+    """The bus reply of one finished plan."""
+    report = outcome.report
+    patches = []
+    for p in outcome.decomposition.patches:
+        plan = outcome.plans.get(p.patch_id)
+        rep = outcome.results.get(p.representative)
+        counts = plan.legal_counts[:-1] if plan is not None else []
+        funnel = plan.funnel if plan is not None else None
+        mirror = ("x" if p.mirror[0] else "") + ("y" if p.mirror[1] else "")
+        patches.append(
+            PatchSummary(
+                patch_id=p.patch_id,
+                offset=p.offset,
+                representative=p.representative,
+                mirror=mirror,
+                voxels=p.n_required,
+                coverage=plan.coverage if plan is not None else 0.0,
+                complete=plan.complete if plan is not None else False,
+                stop=plan.stop if plan is not None else (rep.stop if rep is not None else "none"),
+                blocks=len(plan.block_ids) if plan is not None else 0,
+                env_steps=plan.env_steps if plan is not None and p.unique else 0,
+                train_s=plan.train_s if plan is not None and p.unique else 0.0,
+                nodes=plan.nodes if plan is not None and p.unique else 0,
+                solve_s=plan.solve_s if plan is not None and p.unique else 0.0,
+                conceivable=funnel.conceivable if funnel else 0,
+                in_bounds=funnel.in_bounds if funnel else 0,
+                on_target=funnel.on_target if funnel else 0,
+                legal_median=_percentile(counts, 50),
+                legal_p90=_percentile(counts, 90),
+            )
+        )
+    unique = [outcome.plans[u] for u in outcome.decomposition.unique_ids if u in outcome.plans]
+    counts = outcome.legal_counts()
+    blocks = [
+        BlockPlacement(block=s.block_name, yaw_quarter_turns=s.yaw, anchor=s.anchor)
+        for s in outcome.steps
+    ]
+    complete = outcome.coverage >= 1.0
+    buildable = complete and (report is None or report.buildable)
+    cause: str | None = None
+    if report is not None and not report.buildable:
+        cause = report.cause
+    elif not complete:
+        cause = "incomplete"
+    return PlanReply(
+        structure=Structure(name=request.name, grid=request.target, blocks=blocks),
+        strategy=request.strategy,
+        coverage=outcome.coverage,
+        unstable_voxels=_unstable_voxels(outcome),
+        buildable=buildable,
+        first_failing_step=None if report is None else report.first_failing_step,
+        cause=cause,
+        failing=[] if report is None else list(report.failing_block_ids),
+        voxels_required=outcome.voxels_required,
+        voxels_used=outcome.voxels_used,
+        blocks=len(blocks),
+        stagger_fraction=outcome.stagger_fraction,
+        patches=patches,
+        unique_patches=len(outcome.decomposition.unique_ids),
+        symmetry=[f"{pl.axis}={pl.position_cells:g}" for pl in outcome.decomposition.planes],
+        env_steps=sum(p.env_steps for p in unique),
+        train_s=sum(p.train_s for p in unique),
+        plan_s=outcome.plan_s,
+        certify_s=outcome.certify_s,
+        legal_median=_percentile(counts, 50),
+        legal_p90=_percentile(counts, 90),
+        models=models,
+    )
+
+
+def handle_plan(
+    request: PlanRequest,
+    progress: ProgressFn,
+    oracle: CertifyOracle | None,
+    executor: Executor,
+    registry: ModelRegistry | None,
+    judge: StateOracle | None = None,
+) -> PlanReply:
+    """Plan a build order and register the trained policies (rl)."""
+    cells = np.asarray(request.target.cells, dtype=np.int64).reshape(-1, 3)
+    if not len(cells):
+        raise PlanningError("the target has no cells", "target.cells")
+    if cells.min() < 0:
+        raise PlanningError("target cells must be non-negative grid indices", "target.cells")
+    scaffold = (
+        None
+        if request.scaffold is None
+        else np.asarray(request.scaffold, dtype=np.int64).reshape(-1, 3)
+    )
+    warm = None
+    if request.strategy == "rl" and request.warm_start and registry is not None:
+        progress("warm_start", 0.0, "cantilever policy")
+        warm = warm_start_checkpoint(registry, TrainSettings(), executor)
+    settings = plan_settings(request, warm)
+    outcome = plan_target(cells, settings, executor, oracle, scaffold, progress, judge)
+    models: list[str] = []
+    if registry is not None and request.strategy == "rl":
+        for pid in outcome.decomposition.unique_ids:
+            plan = outcome.plans.get(pid)
+            if plan is None or plan.checkpoint is None:
+                continue
+            models.append(
+                registry.register(
+                    request.name,
+                    {
+                        "patch": pid,
+                        "warm_start": warm is not None,
+                        **describe(settings.train or TrainSettings()),
+                    },
+                    request.seed,
+                    plan.env_steps,
+                    plan.train_s,
+                    {"coverage": plan.coverage, "stop": plan.stop, "blocks": len(plan.block_ids)},
+                    plan.checkpoint,
+                )
+            )
+    return plan_reply(request, outcome, models)

@@ -88,6 +88,20 @@ class PlacementTable:
     def _by_cells(self) -> dict[bytes, int]:
         return {np.sort(self.cells[i, : self.n_cells[i]]).tobytes(): i for i in range(len(self))}
 
+    def without(self, rows: NDArray[np.int64]) -> PlacementTable:
+        """The table less ``rows`` (placements the buildability checker has ruled out)."""
+        keep = np.ones(len(self), dtype=bool)
+        keep[np.asarray(rows, dtype=np.int64)] = False
+        return PlacementTable(
+            size=self.size,
+            block_ids=self.block_ids[keep],
+            yaws=self.yaws[keep],
+            anchors=self.anchors[keep],
+            cells=self.cells[keep],
+            n_cells=self.n_cells[keep],
+            funnel=Funnel(self.funnel.conceivable, self.funnel.in_bounds, int(keep.sum())),
+        )
+
     def index_of(self, cells_xyz: NDArray[np.int64]) -> int | None:
         """The row whose cell set is exactly ``cells_xyz`` ((k, 3) cells), or None."""
         linear = np.sort(ravel(np.asarray(cells_xyz, dtype=np.int64), self.size))

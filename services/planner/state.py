@@ -8,6 +8,7 @@ incrementally by ``place`` and ``undo``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -47,13 +48,20 @@ def workspace(
     required: NDArray[np.bool_],
     allowed: NDArray[np.bool_] | None = None,
     floor: NDArray[np.bool_] | None = None,
+    banned: Sequence[NDArray[np.int64]] = (),
 ) -> Workspace:
-    """Build the placement table and mask data for a target (and optional scaffold)."""
+    """Build the placement table and mask data for a target (and optional scaffold).
+
+    banned: (k, 3) local cells of placements to leave out of the table, the ones whose prefix
+    the buildability checker found unstable in an earlier plan (see ``plan.plan_target``)."""
     required = np.asarray(required, dtype=bool)
     allowed = required.copy() if allowed is None else np.asarray(allowed, dtype=bool) | required
     W = required.shape[0]
     floor = np.ones((W, W), dtype=bool) if floor is None else np.asarray(floor, dtype=bool)
     table = placement_table(allowed)
+    rows = [r for r in (table.index_of(c) for c in banned) if r is not None]
+    if rows:
+        table = table.without(np.asarray(rows, dtype=np.int64))
     parity = ~np.any(allowed & ~required, axis=(0, 1))
     return Workspace(required, allowed, floor, table, mask_tables(table), parity)
 

@@ -32,7 +32,8 @@ class PatchTask:
 
     required, allowed: (W, W, W) bool. floor: (W, W) bool, what the patch's z = 0 stands on.
     warm_start: a policy checkpoint (bytes of an SB3 zip) whose feature extractor seeds the
-    learner (§3.4.2); None trains from scratch.
+    learner (§3.4.2); None trains from scratch. banned: (k, 3) local cells of placements the
+    planner may not use (ruled out by the buildability checker in an earlier round).
     """
 
     patch_id: int
@@ -44,9 +45,10 @@ class PatchTask:
     search: SearchSettings = field(default_factory=SearchSettings)
     train: TrainSettings | None = None
     warm_start: bytes | None = None
+    banned: tuple[NDArray[np.int64], ...] = ()
 
     def workspace(self) -> Workspace:
-        return workspace(self.required, self.allowed, self.floor)
+        return workspace(self.required, self.allowed, self.floor, self.banned)
 
 
 @dataclass(frozen=True)

@@ -34,7 +34,7 @@ from typing import Final
 
 import highspy
 import numpy as np
-import scipy.sparse as sp  # type: ignore[import-untyped]
+import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from proto.lattice import GRAVITY_M_PER_S2, LATERAL_BOUND_N, STRICT_CAPACITY_EPS_N

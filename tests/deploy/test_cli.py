@@ -20,6 +20,7 @@ COMMANDS = [
     ["analyse"],
     ["pattern"],
     ["supports"],
+    ["plan"],
     ["demo"],
 ]
 

@@ -13,7 +13,7 @@ from deploy.cli import main as cli_main
 from deploy.site import Site
 from proto.client import connect
 from proto.messages import VoxelGrid
-from proto.planner import PATTERN, PatternRequest
+from proto.planner import PATTERN, PLAN, PatternRequest, PlanRequest
 from tests.support import free_port
 
 pytestmark = pytest.mark.integration
@@ -73,3 +73,64 @@ def test_supports_make_the_greedy_bench_stand(
         assert result["stable"] and result["failing_after"] == 0, result
         assert result["support_voxels"] == 4 * result["support_blocks"] > 0
         assert Path(result["files"]["after"]).stat().st_size > 1000
+
+
+def test_plan_job_search_then_from_store(
+    site: Site, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`plan` is a job: a job id at once, progress, a stored result, every prefix certified."""
+    common = ["--site", SITE, "--connect", site.endpoint, "--json"]
+    argv = ["plan", "cantilever-half", "--strategy", "search", "--out", str(tmp_path), *common]
+    assert cli_main(argv) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["coverage"] == 1.0
+    assert result["unstable_voxels"] == 0
+    assert result["buildable"], result
+    assert result["patches"] == 1 and result["blocks"] >= 10
+    assert Path(result["files"]["picture"]).stat().st_size > 1000
+    layout = json.loads(Path(result["files"]["sequence"]).read_text())
+    assert len(layout["blocks"]) == result["blocks"]
+    # the same request again is answered from the job store
+    grid = VoxelGrid(
+        origin_m=(0, 0, 0),
+        pitch_m=0.075,
+        shape=(4, 4, 2),
+        cells=np.array([[x, y, z] for x in range(4) for y in range(4) for z in range(2)], np.int32),
+    )
+    with connect(site=SITE, endpoint=site.endpoint, timeout_s=60) as client:
+        request = PlanRequest(target=grid, name="box", strategy="search")
+        first = client.submit(PLAN, request)
+        reply = client.wait(PLAN, first.job_id, timeout_s=120)
+        again = client.submit(PLAN, request)
+    assert again.job_id == first.job_id and again.from_store
+    assert reply.coverage == 1.0 and reply.buildable
+
+
+def test_plan_job_rl_registers_its_policy(site: Site) -> None:
+    grid = VoxelGrid(
+        origin_m=(0, 0, 0),
+        pitch_m=0.075,
+        shape=(4, 4, 2),
+        cells=np.array([[x, y, z] for x in range(4) for y in range(4) for z in range(2)], np.int32),
+    )
+    seen: list[str] = []
+    with connect(site=SITE, endpoint=site.endpoint, timeout_s=60) as client:
+        reply = client.run_job(
+            PLAN,
+            PlanRequest(target=grid, name="box-rl", strategy="rl", warm_start=False),
+            timeout_s=300,
+            on_progress=lambda p: seen.append(p.stage),
+        )
+    assert reply.coverage == 1.0 and reply.buildable
+    assert reply.env_steps >= 512 and reply.models
+    assert "solve" in seen
+
+
+def test_plan_of_an_untileable_target_is_a_reported_dead_end(site: Site) -> None:
+    odd = np.array([[x, y, 0] for x in range(3) for y in range(3)], dtype=np.int32)
+    grid = VoxelGrid(origin_m=(0, 0, 0), pitch_m=0.075, shape=(3, 3, 1), cells=odd)
+    with connect(site=SITE, endpoint=site.endpoint, timeout_s=60) as client:
+        reply = client.run_job(PLAN, PlanRequest(target=grid, name="odd"), timeout_s=120)
+    assert reply.coverage < 1.0
+    assert not reply.buildable and reply.cause == "incomplete"
+    assert reply.patches[0].stop == "dead_end"

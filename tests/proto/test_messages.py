@@ -27,7 +27,7 @@ from proto.messages import (
     Structure,
     VoxelGrid,
 )
-from proto.planner import PatternReply, PatternRequest
+from proto.planner import PatchSummary, PatternReply, PatternRequest, PlanReply, PlanRequest
 from proto.site import LiveService, SiteStatus
 from proto.stability import (
     AnalyseReply,
@@ -81,7 +81,62 @@ PLACED = Structure(
     blocks=[BlockPlacement(block="2x4", yaw_quarter_turns=1, anchor=(0, 0, 0))],
 )
 
+PATCH = PatchSummary(
+    patch_id=0,
+    offset=(0, 0, 0),
+    representative=0,
+    mirror="",
+    voxels=8,
+    coverage=1.0,
+    complete=True,
+    stop="complete",
+    blocks=1,
+    env_steps=1024,
+    train_s=2.5,
+    nodes=0,
+    solve_s=2.6,
+    conceivable=90_112,
+    in_bounds=49_860,
+    on_target=12,
+    legal_median=3.0,
+    legal_p90=5.0,
+)
+
 EXAMPLES: dict[type[Message], Message] = {
+    PlanRequest: PlanRequest(
+        target=GRID,
+        name="bench",
+        strategy="rl",
+        scaffold=np.zeros((0, 3), dtype=np.int32),
+        seed=1,
+        max_env_steps=2048,
+        executor="local",
+    ),
+    PatchSummary: PATCH,
+    PlanReply: PlanReply(
+        structure=PLACED,
+        strategy="rl",
+        coverage=1.0,
+        unstable_voxels=0,
+        buildable=True,
+        first_failing_step=None,
+        cause=None,
+        failing=[],
+        voxels_required=8,
+        voxels_used=8,
+        blocks=1,
+        stagger_fraction=0.0,
+        patches=[PATCH],
+        unique_patches=1,
+        symmetry=["x=2"],
+        env_steps=1024,
+        train_s=2.5,
+        plan_s=3.0,
+        certify_s=0.1,
+        legal_median=3.0,
+        legal_p90=5.0,
+        models=["bench-abc"],
+    ),
     SupportsRequest: SupportsRequest(structure=PLACED, mode="columns", t_snap_n=8.0),
     SupportsReply: SupportsReply(
         supports=[BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(4, 0, 0))],

@@ -1,0 +1,234 @@
+"""Sequence-planner benchmark (§6.2, Figs. 6.3-6.6): the eight-structure suite, rl and search.
+
+For each structure of the suite of §6.2.1 it prints the patches (total, unique), the action
+funnel of Fig. 6.3 (conceivable, in bounds, on target, legal per step: median and p90), env
+steps, training seconds, coverage, unstable voxels, blocks and stagger fraction, for ``rl``
+(several seeds) and ``search``, then the suite totals, the mask's cost per step and the
+training throughput. Every build order is replayed by the buildability checker with every
+prefix certified by the force balance under the robot's weight.
+
+    .venv/bin/python bench/planner.py                 # both strategies, seeds 0 1 2
+    .venv/bin/python bench/planner.py --strategy search
+    .venv/bin/python bench/planner.py --structures cantilever-half simple-bench --seeds 0
+
+The thesis's figures (Apple M2, 8 cores): suite 12.8 min over 32 patches, cantilever 3.7 s,
+median patch 1,024 steps / 5.2 s, median 5 legal placements per step, p90 <= 18.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from proto.voxeliser import VoxeliseRequest
+from services.planner.buildability import CertifyOutcome, Stance
+from services.planner.executors import LocalExecutor
+from services.planner.learn import TrainSettings
+from services.planner.patches import decompose
+from services.planner.plan import PlanOutcome, PlanSettings, plan_target
+from services.planner.search import search_plan
+from services.planner.state import BuildState, workspace
+from services.stability.certify import certify
+from services.stability.equilibrium import analyse
+from services.stability.types import Block, RobotStance
+from services.voxeliser.handlers import handle_voxelise
+
+SUITE = (
+    "cantilever-half",
+    "simple-bench",
+    "archway",
+    "c-pod",
+    "covered-shelter",
+    "tiny-house-v1",
+    "tiny-house-v2",
+    "enclosed-bench",
+)
+"""The eight structures of §6.2.1, Table D.3's names."""
+
+
+def cells_of(name: str) -> NDArray[np.int64]:
+    reply = handle_voxelise(VoxeliseRequest(structure=name))
+    return np.asarray(reply.grid.cells, dtype=np.int64)
+
+
+def oracle(
+    blocks: Sequence[tuple[str, NDArray[np.int64]]], stances: Sequence[Sequence[Stance]]
+) -> CertifyOutcome:
+    """The force balance of §3.1 on every prefix, in this process."""
+    report = certify(
+        [Block(b, c) for b, c in blocks],
+        [[RobotStance(feet_cells=s.feet_cells, mass_kg=s.mass_kg) for s in st] for st in stances],
+    )
+    return CertifyOutcome(
+        report.all_stand,
+        report.first_failing_step,
+        tuple(v.block_id for v in report.first_failing),
+        report.total_s,
+        tuple(v.step for v in report.steps if not v.stable),
+    )
+
+
+def judge(
+    blocks: Sequence[tuple[str, NDArray[np.int64]]], stances: Sequence[Stance]
+) -> tuple[bool, tuple[str, ...]]:
+    """One state's force balance, in this process."""
+    report = analyse(
+        [Block(b, c) for b, c in blocks],
+        [RobotStance(feet_cells=s.feet_cells, mass_kg=s.mass_kg) for s in stances],
+    )
+    return report.stable, tuple(v.block_id for v in report.blocks if v.status != "stable")
+
+
+def mask_cost_us(name: str, cells: NDArray[np.int64]) -> list[float]:
+    """Microseconds of one full mask evaluation at every step of each patch's search build."""
+    out: list[float] = []
+    for p in decompose(cells).patches:
+        if not p.unique:
+            continue
+        ws = workspace(p.required, p.allowed, p.floor)
+        rows = search_plan(ws).placements
+        state = BuildState(ws)
+        state.legal()  # compiled already; warm the caches
+        for r in rows:
+            t0 = time.perf_counter()
+            state.legal()
+            out.append((time.perf_counter() - t0) * 1e6)
+            state.place(r)
+    return out
+
+
+def row(name: str, strategy: str, seed: int | None, out: PlanOutcome, wall_s: float) -> dict:
+    dec = out.decomposition
+    unique = [out.plans[u] for u in dec.unique_ids if u in out.plans]
+    counts = out.legal_counts()
+    funnel = [p.funnel for p in unique]
+    report = out.report
+    return {
+        "structure": name,
+        "strategy": strategy,
+        "seed": seed,
+        "voxels": out.voxels_required,
+        "patches": len(dec.patches),
+        "unique": len(dec.unique_ids),
+        "conceivable": sum(f.conceivable for f in funnel),
+        "in_bounds": sum(f.in_bounds for f in funnel),
+        "on_target": sum(f.on_target for f in funnel),
+        "legal_median": float(np.median(counts)) if counts else 0.0,
+        "legal_p90": float(np.percentile(counts, 90)) if counts else 0.0,
+        "env_steps": sum(p.env_steps for p in unique),
+        "train_s": sum(p.train_s for p in unique),
+        "nodes": sum(p.nodes for p in unique),
+        "plan_s": out.plan_s,
+        "certify_s": out.certify_s,
+        "wall_s": wall_s,
+        "coverage": out.coverage,
+        "buildable": bool(report is not None and report.buildable and out.coverage >= 1.0),
+        "cause": None if report is None else report.cause,
+        "unstable_voxels": out.unstable_voxels
+        if report is not None and report.cause == "unstable"
+        else 0,
+        "blocks": len(out.steps),
+        "stagger_fraction": out.stagger_fraction,
+        "patch_steps": [p.env_steps for p in unique],
+        "patch_s": [p.solve_s for p in unique],
+    }
+
+
+def print_table(rows: list[dict]) -> None:
+    head = (
+        f"{'structure':16} {'strat':6} {'seed':>4} {'vox':>5} {'patch':>5} {'uniq':>4} "
+        f"{'on_tgt':>6} {'leg50':>5} {'leg90':>5} {'steps':>6} {'train_s':>7} {'wall_s':>7} "
+        f"{'cover':>6} {'unst':>4} {'ok':>3} {'blocks':>6} {'stag':>5}"
+    )
+    print(head)
+    for r in rows:
+        print(
+            f"{r['structure']:16} {r['strategy']:6} {'' if r['seed'] is None else r['seed']:>4} "
+            f"{r['voxels']:>5} {r['patches']:>5} {r['unique']:>4} {r['on_target']:>6} "
+            f"{r['legal_median']:>5.0f} {r['legal_p90']:>5.0f} {r['env_steps']:>6} "
+            f"{r['train_s']:>7.1f} {r['wall_s']:>7.1f} {r['coverage']:>6.3f} "
+            f"{r['unstable_voxels']:>4} {'yes' if r['buildable'] else 'NO':>3} {r['blocks']:>6} "
+            f"{r['stagger_fraction']:>5.2f}"
+        )
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--structures", nargs="*", default=list(SUITE))
+    parser.add_argument("--strategy", choices=["rl", "search", "both"], default="both")
+    parser.add_argument("--seeds", type=int, nargs="*", default=[0, 1, 2])
+    parser.add_argument("--workers", type=int, default=2, help="patch processes")
+    parser.add_argument("--json", type=Path, default=None, help="also write every row here")
+    args = parser.parse_args()
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    cells = {n: cells_of(n) for n in args.structures}
+    rows: list[dict] = []
+    strategies = ["search", "rl"] if args.strategy == "both" else [args.strategy]
+    with LocalExecutor(args.workers) as executor:
+        for strategy in strategies:
+            seeds: list[int | None] = list(args.seeds) if strategy == "rl" else [None]
+            for seed in seeds:
+                t_suite = time.perf_counter()
+                for name in args.structures:
+                    settings = PlanSettings(
+                        strategy=strategy,  # type: ignore[arg-type]
+                        seed=seed or 0,
+                        train=TrainSettings(),
+                    )
+                    t0 = time.perf_counter()
+                    out = plan_target(cells[name], settings, executor, oracle, judge=judge)
+                    rows.append(row(name, strategy, seed, out, time.perf_counter() - t0))
+                    print_table(rows[-1:])
+                    sys.stdout.flush()
+                suite_s = time.perf_counter() - t_suite
+                rows.append(
+                    {"structure": "SUITE", "strategy": strategy, "seed": seed, "suite_s": suite_s}
+                )
+                print(f"-- suite total, {strategy}, seed {seed}: {suite_s:.1f} s wall\n")
+    body = [r for r in rows if r["structure"] != "SUITE"]
+    print("\n== all runs")
+    print_table(body)
+    for strategy in strategies:
+        totals = [
+            r["suite_s"] for r in rows if r["structure"] == "SUITE" and r["strategy"] == strategy
+        ]
+        ok = [r for r in body if r["strategy"] == strategy]
+        print(
+            f"{strategy}: suite wall s per run {', '.join(f'{t:.1f}' for t in totals)} "
+            f"(median {statistics.median(totals):.1f}); "
+            f"{sum(r['buildable'] for r in ok)} of {len(ok)} structure runs buildable at 100 % "
+            f"coverage with no unstable voxel"
+        )
+    rl = [r for r in body if r["strategy"] == "rl"]
+    if rl:
+        steps = [s for r in rl for s in r["patch_steps"]]
+        secs = [s for r in rl for s in r["patch_s"]]
+        sps = sum(r["env_steps"] for r in rl) / max(sum(r["train_s"] for r in rl), 1e-9)
+        print(
+            f"rl per patch: median {statistics.median(steps):.0f} env steps, "
+            f"{statistics.median(secs):.1f} s; worst {max(steps)} steps, {max(secs):.1f} s; "
+            f"{sps:.0f} env steps/s in training (evaluations included)"
+        )
+    counts = [r["legal_median"] for r in body]
+    print(f"legal placements per step, median over structures: {statistics.median(counts):.0f}")
+    mask = [t for n in args.structures for t in mask_cost_us(n, cells[n])]
+    print(
+        f"mask cost per step over every search build: median {np.median(mask):.0f} us, "
+        f"p90 {np.percentile(mask, 90):.0f} us, mean {np.mean(mask):.0f} us ({len(mask)} steps)"
+    )
+    if args.json is not None:
+        args.json.write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

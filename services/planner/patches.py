@@ -1,0 +1,614 @@
+"""Patch decomposition and symmetry reuse (§3.3.4, Appendix C.4, Algorithm 4).
+
+A target larger than one 16^3 workspace is split into bottom-aligned patches: z is cut every
+``PATCH_CELLS`` layers from the ground, and x and y where the cut does least harm. A cut in the
+wrong place makes a patch unbuildable (measured with the search planner on the same mask):
+
+* a 2-wide wall pier cut 1 + 1 leaves one-cell-wide strips no block tiles (tiny house v2, a cut
+  at y = 16 through the pier at y = 15..16);
+* an arch whose halves corbel toward the crown, cut off-centre, strands cells whose support lies
+  across the cut (archway, symmetric about x = 12: a cut at x = 16 leaves the right half's
+  crown cells x = 14..15 in the left patch with nothing under them).
+
+So each axis's cuts are chosen by dynamic programming over cut positions (patch width at most
+``PATCH_CELLS``) minimising
+
+    cost = sum over cuts of the cell pairs the cut separates (material crossing it)
+         + SLIVER_PENALTY   x  patch layers' components that are odd or hold a cell in no 2x2
+                               window of the component (a layer no block course can tile)
+         + STRANDED_PENALTY x  cells of a patch layer's component with nothing under any of its
+                               cells inside the patch (its support lies across a cut),
+
+and a mirror plane of the whole target is taken as a cut whenever the symmetric split costs at
+most ``SYMMETRY_SLACK_CELLS`` more than the best free one (the half is solved and its cuts
+mirrored, so the two halves' patches are mirror images and one is reconstructed from the other).
+x is split first into slabs, then each slab in y, so patches need not form a regular grid.
+
+Patches whose local target (required + allowed + floor) is byte-identical collapse to one
+representative; one whose arrays mirrored in x and/or y (within its own extent) equal a
+representative's is reconstructed from it by ``reconstruct``. Mirroring is an isometry of the
+lattice that keeps z, so every predicate of the mask (Appendix B.4) holds for the mirrored
+sequence exactly when it held for the original; the catalog of Table D.2 is mirror-closed (a
+mirrored stagger is the same block in another yaw), so every mirrored placement is a row of the
+target patch's own placement table. ``stitch`` merges the patch sequences into one global build
+order, course by course.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Final, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from proto.catalog import PLANNER_BLOCK_NAMES, placement_cells
+from services.planner.mask import (
+    RECTANGLES,
+    TILE_CHECK_MAX_CELLS,
+    TILE_CHECK_NODE_BUDGET,
+    _tileable,
+)
+from services.planner.placements import WORKSPACE_CELLS, placement_table
+from services.planner.tasks import PatchPlan
+
+PATCH_CELLS: Final[int] = WORKSPACE_CELLS
+"""Cells along each side of a patch: the planner's 16^3 workspace (§3.3.4)."""
+
+SLIVER_PENALTY: Final[float] = 10_000.0
+"""Cost of one patch-layer component no block course can tile (odd, or a cell outside every
+2x2 window): far above any cut's material, so a cut never makes one if any cut avoids it."""
+
+STRANDED_PENALTY: Final[float] = 100.0
+"""Cost per cell of a patch-layer component with no support inside its patch. Above the
+material of a typical cut (a 2-4 cell thick wall crossing 16 layers is 32-64 pairs), below a
+sliver: a stranded cell may still be carried by a block seated elsewhere in its component."""
+
+SYMMETRY_SLACK_CELLS: Final[float] = 32.0
+"""How much more (in cut cost) a split along a mirror plane may cost than the best free split
+and still be taken: a symmetric split halves the patches to train (Appendix C.4)."""
+
+Axis = Literal["x", "y"]
+_AXES: Final[dict[str, int]] = {"x": 0, "y": 1}
+_WINDOW: Final = np.ones((2, 2), dtype=bool)
+
+
+@dataclass(frozen=True)
+class SymmetryPlane:
+    """A mirror plane of the whole target, normal to ``axis``, at ``position_cells`` (a cell
+    boundary when integer, a cell's centre when half-integer): cell index i maps to
+    ``2 * position_cells - 1 - i``."""
+
+    axis: Axis
+    position_cells: float
+
+
+@dataclass(frozen=True)
+class Patch:
+    """One patch. Arrays are local, indexed [x, y, z], and (PATCH_CELLS,)*3 / *2 in shape.
+
+    offset: the global cell of local (0, 0, 0). extent: (nx, ny, nz) the patch's own size in
+    cells (at most PATCH_CELLS each); cells outside it are empty. floor: what each column's
+    z = 0 rests on: all True for a ground patch; for a patch above, True inside the extent where
+    the target cell at global z - 1 is required. representative: the id of the patch whose plan
+    this one reuses (itself if it is trained); mirror: (in x, in y) the mirrors that map the
+    representative's local arrays onto this patch's (within this patch's extent).
+    """
+
+    patch_id: int
+    offset: tuple[int, int, int]
+    extent: tuple[int, int, int]
+    required: NDArray[np.bool_]
+    allowed: NDArray[np.bool_]
+    floor: NDArray[np.bool_]
+    representative: int
+    mirror: tuple[bool, bool]
+
+    @property
+    def n_required(self) -> int:
+        return int(self.required.sum())
+
+    @property
+    def unique(self) -> bool:
+        return self.representative == self.patch_id
+
+
+@dataclass(frozen=True)
+class ChunkCuts:
+    """The cuts of one z chunk (layers z0 .. z0 + PATCH_CELLS - 1): x, then y per x slab.
+    Each list runs from the low boundary to the high one, so (0, 12, 24) is two slabs."""
+
+    z0: int
+    x: tuple[int, ...]
+    y: tuple[tuple[int, ...], ...]
+
+
+@dataclass(frozen=True)
+class Decomposition:
+    """A target split into patches (Algorithm 4's Q, U, G, P).
+
+    patches: every non-empty patch, ordered by z chunk, then x, then y, ids 0..n-1.
+    unique_ids: the representatives to plan. planes: the mirror planes of the whole target.
+    cuts: per z chunk, its x cuts and per x slab its y cuts (each chosen for that chunk's own
+    layers). cost: the split's total cost.
+    """
+
+    patches: tuple[Patch, ...]
+    unique_ids: tuple[int, ...]
+    planes: tuple[SymmetryPlane, ...]
+    cuts: tuple[ChunkCuts, ...]
+    cost: float
+
+    def patch(self, patch_id: int) -> Patch:
+        return self.patches[patch_id]
+
+
+@dataclass(frozen=True)
+class GlobalStep:
+    """One placement of the stitched build: block, yaw, global anchor and cells ((k, 3))."""
+
+    block_name: str
+    yaw: int
+    anchor: tuple[int, int, int]
+    cells: NDArray[np.int64]
+    patch_id: int
+    patch_step: int
+
+
+class ReconstructError(ValueError):
+    """A mirrored placement has no row in the target patch's placement table."""
+
+
+# --- grids ------------------------------------------------------------------------------------
+
+
+def _grid(cells: NDArray[np.int64], shape: tuple[int, int, int]) -> NDArray[np.bool_]:
+    g = np.zeros(shape, dtype=bool)
+    c = np.asarray(cells, dtype=np.int64).reshape(-1, 3)
+    if len(c):
+        g[c[:, 0], c[:, 1], c[:, 2]] = True
+    return g
+
+
+def _check_cells(cells: NDArray[np.int64], what: str) -> NDArray[np.int64]:
+    c = np.asarray(cells, dtype=np.int64).reshape(-1, 3)
+    if len(c) and c.min() < 0:
+        raise ValueError(f"{what}: cells must be non-negative global indices")
+    return c
+
+
+def symmetry_planes(
+    required: NDArray[np.bool_], allowed: NDArray[np.bool_]
+) -> tuple[SymmetryPlane, ...]:
+    """The mirror planes normal to x and to y of the target (required and allowed together)."""
+    planes: list[SymmetryPlane] = []
+    if not required.any():
+        return ()
+    for name, axis in _AXES.items():
+        occupied = np.flatnonzero(allowed.any(axis=tuple(a for a in range(3) if a != axis)))
+        lo, hi = int(occupied[0]), int(occupied[-1]) + 1
+        sl = [slice(None)] * 3
+        sl[axis] = slice(lo, hi)
+        r, a = required[tuple(sl)], allowed[tuple(sl)]
+        if np.array_equal(r, np.flip(r, axis)) and np.array_equal(a, np.flip(a, axis)):
+            planes.append(SymmetryPlane(name, (lo + hi) / 2))  # type: ignore[arg-type]
+    return tuple(planes)
+
+
+# --- cut costs --------------------------------------------------------------------------------
+
+
+def _windowed(region: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """(a, b) bool: the cells of ``region`` inside some 2x2 window of region cells (a window
+    lies within one 4-connected component)."""
+    full = np.zeros_like(region)
+    if region.shape[0] > 1 and region.shape[1] > 1:
+        win = region[:-1, :-1] & region[1:, :-1] & region[:-1, 1:] & region[1:, 1:]
+        full[:-1, :-1] |= win
+        full[1:, :-1] |= win
+        full[:-1, 1:] |= win
+        full[1:, 1:] |= win
+    return full
+
+
+def _layer_cost(region: NDArray[np.bool_], below: NDArray[np.bool_] | None) -> float:
+    """Sliver and stranded cost of one patch layer: region (a, b) bool cells, below (a, b) bool
+    what directly supports each cell (None: the layer stands on the floor everywhere)."""
+    labels, n = ndimage.label(region)
+    if n == 0:
+        return 0.0
+    idx = np.arange(1, n + 1)
+    sizes = ndimage.sum_labels(region, labels, idx)
+    bad = sizes % 2 == 1
+    full = _windowed(region)
+    bad |= ndimage.sum_labels(region & ~full, labels, idx) > 0
+    # the exact test the mask's residual guard makes: can the component be tiled at all by
+    # the block courses' rectangles (a 3x3 corner left by a cut through a 3-wide band cannot)
+    W = max(region.shape)
+    for k in np.flatnonzero(~bad & (sizes <= TILE_CHECK_MAX_CELLS)):
+        xy = np.argwhere(labels == k + 1)
+        linear = (xy[:, 0] * W + xy[:, 1]).astype(np.int64)
+        if not _tileable(linear, len(linear), W, RECTANGLES, TILE_CHECK_NODE_BUDGET):
+            bad[k] = True
+    cost = SLIVER_PENALTY * float(bad.sum())
+    if below is not None:
+        held = ndimage.sum_labels(region & below, labels, idx) > 0
+        cost += STRANDED_PENALTY * float(sizes[~held].sum())
+    return cost
+
+
+@dataclass
+class _Target:
+    """One z chunk's (X, Y, Z) bool cells, with the costs of the pieces and patch layers
+    scored so far (the symmetric search re-solves overlapping ranges; layers repeat)."""
+
+    required: NDArray[np.bool_]
+    allowed: NDArray[np.bool_]
+    pieces: dict[tuple[int, int, int, int, int], float] = field(default_factory=dict)
+    layers: dict[tuple[bool, tuple[int, ...], bytes, bytes], float] = field(default_factory=dict)
+
+
+def _slab_cost(t: _Target, sl: tuple[slice, slice]) -> float:
+    """Layer costs of every patch layer of an (x, y) slab of the chunk."""
+    r = t.required[sl[0], sl[1], :]
+    a = t.allowed[sl[0], sl[1], :]
+    cost = 0.0
+    nz = a.shape[2]
+    for z in range(nz):
+        if not a[:, :, z].any():
+            continue
+        # a cell's support is directly below it, in the same column and so the same slab (at a
+        # chunk's bottom that is the patch below, the patch's floor)
+        below = None if z == 0 else a[:, :, z - 1]
+        region = a[:, :, z]
+        exact = bool(np.array_equal(region, r[:, :, z]))
+        key = (exact, region.shape, region.tobytes(), b"" if below is None else below.tobytes())
+        if key not in t.layers:
+            # a layer with scaffold: parity does not bind (the mask's rule), windows and
+            # support still do; score the allowed cells, forgiving odd sizes
+            scorer = _layer_cost if exact else _layer_cost_scaffold
+            t.layers[key] = scorer(region, below)
+        cost += t.layers[key]
+    return cost
+
+
+def _layer_cost_scaffold(region: NDArray[np.bool_], below: NDArray[np.bool_] | None) -> float:
+    labels, n = ndimage.label(region)
+    idx = np.arange(1, n + 1)
+    full = _windowed(region)
+    cost = SLIVER_PENALTY * float((ndimage.sum_labels(region & ~full, labels, idx) > 0).sum())
+    if below is not None:
+        sizes = ndimage.sum_labels(region, labels, idx)
+        held = ndimage.sum_labels(region & below, labels, idx) > 0
+        cost += STRANDED_PENALTY * float(sizes[~held].sum())
+    return cost
+
+
+def _cut_material(allowed: NDArray[np.bool_], axis: int, lo: int, hi: int) -> NDArray[np.int64]:
+    """(hi - lo + 1,) int64: cell pairs across a cut at each position lo..hi (0 at the ends)."""
+    out = np.zeros(hi - lo + 1, dtype=np.int64)
+    for c in range(lo + 1, hi):
+        left = np.take(allowed, c - 1, axis=axis)
+        right = np.take(allowed, c, axis=axis)
+        out[c - lo] = int((left & right).sum())
+    return out
+
+
+def _best_cuts(
+    t: _Target,
+    axis: int,
+    lo: int,
+    hi: int,
+    other: tuple[slice, slice],
+) -> tuple[list[int], float]:
+    """Cut positions lo = c0 < c1 < ... < ck = hi along ``axis`` (0 x, 1 y) with every piece at
+    most PATCH_CELLS wide, minimising material + layer costs; ``other`` restricts the other
+    axis (a slab). Dynamic programming over positions, O((hi - lo) * PATCH_CELLS) pieces."""
+    material = _cut_material(t.allowed[other[0], other[1], :], axis, lo, hi)
+    best = np.full(hi - lo + 1, np.inf)
+    back = np.zeros(hi - lo + 1, dtype=np.int64)
+    best[0] = 0.0
+    for b in range(lo + 1, hi + 1):
+        for a in range(max(lo, b - PATCH_CELLS), b):
+            if not np.isfinite(best[a - lo]):
+                continue
+            piece = _piece_cost(t, axis, a, b, other)
+            total = best[a - lo] + piece + float(material[b - lo])
+            if total < best[b - lo]:
+                best[b - lo], back[b - lo] = total, a
+    cuts = [hi]
+    while cuts[-1] != lo:
+        cuts.append(int(back[cuts[-1] - lo]))
+    return cuts[::-1], float(best[hi - lo])
+
+
+def _piece_cost(
+    t: _Target,
+    axis: int,
+    a: int,
+    b: int,
+    other: tuple[slice, slice],
+) -> float:
+    key = (axis, a, b, other[1 - axis].start, other[1 - axis].stop)
+    if key not in t.pieces:
+        sl = (slice(a, b), other[1]) if axis == 0 else (other[0], slice(a, b))
+        t.pieces[key] = _slab_cost(t, sl)
+    return t.pieces[key]
+
+
+def _split_axis(
+    t: _Target,
+    axis: int,
+    other: tuple[slice, slice],
+    planes: tuple[SymmetryPlane, ...],
+) -> tuple[list[int], float]:
+    """The cuts of one axis within a slab: the best free split, or a split along the target's
+    mirror plane (the half solved, its cuts mirrored) when that costs at most
+    SYMMETRY_SLACK_CELLS more."""
+    sub = t.allowed[other[0], other[1], :]
+    occupied = np.flatnonzero(sub.any(axis=tuple(a for a in range(3) if a != axis)))
+    if not len(occupied):
+        s = other[axis]
+        return [int(s.start), int(s.stop)], 0.0
+    lo, hi = int(occupied[0]), int(occupied[-1]) + 1
+    cuts, cost = _best_cuts(t, axis, lo, hi, other)
+    if hi - lo <= PATCH_CELLS:
+        return cuts, cost  # one piece: no cut to place, symmetric or not
+    name = "x" if axis == 0 else "y"
+    for plane in planes:
+        if plane.axis != name or not lo < plane.position_cells < hi:
+            continue
+        sym = _best_symmetric_cuts(t, axis, lo, hi, other)
+        if sym is not None and sym[1] <= cost + SYMMETRY_SLACK_CELLS:
+            return sym
+    return cuts, cost
+
+
+def _best_symmetric_cuts(
+    t: _Target,
+    axis: int,
+    lo: int,
+    hi: int,
+    other: tuple[slice, slice],
+) -> tuple[list[int], float] | None:
+    """The best cut set mirror-symmetric about the middle of [lo, hi): a cut on the plane itself
+    (when it is a cell boundary), or a middle piece straddling it; the low side solved by the
+    dynamic programme and mirrored. None if no symmetric set has pieces of at most
+    PATCH_CELLS."""
+    best: tuple[list[int], float] | None = None
+    mid2 = lo + hi  # twice the plane's position
+    for c in range(lo + 1, (mid2 + 1) // 2 + 1):
+        width = mid2 - 2 * c
+        if width < 0 or width > PATCH_CELLS:
+            continue
+        half, _ = _best_cuts(t, axis, lo, c, other)
+        mirrored = [mid2 - v for v in reversed(half)]
+        cuts = half + mirrored[1:] if width == 0 else half + mirrored
+        cost = _cuts_cost(t, axis, cuts, other)
+        if best is None or cost < best[1]:
+            best = (cuts, cost)
+    return best
+
+
+def _cuts_cost(
+    t: _Target,
+    axis: int,
+    cuts: list[int],
+    other: tuple[slice, slice],
+) -> float:
+    material = _cut_material(t.allowed[other[0], other[1], :], axis, cuts[0], cuts[-1])
+    cost = float(sum(material[c - cuts[0]] for c in cuts[1:-1]))
+    for a, b in itertools.pairwise(cuts):
+        cost += _piece_cost(t, axis, a, b, other)
+    return cost
+
+
+# --- decomposition ----------------------------------------------------------------------------
+
+
+def _mirror_local(
+    arr: NDArray[np.bool_], extent: tuple[int, int], mirror: tuple[bool, bool]
+) -> NDArray[np.bool_]:
+    """Mirror a local (W, W[, W]) array in x and/or y within the patch's extent."""
+    out = arr.copy()
+    nx, ny = extent
+    if mirror[0]:
+        out[:nx] = out[:nx][::-1]
+    if mirror[1]:
+        out[:, :ny] = out[:, :ny][:, ::-1]
+    return out
+
+
+def _key(
+    required: NDArray[np.bool_], allowed: NDArray[np.bool_], floor: NDArray[np.bool_]
+) -> bytes:
+    return required.tobytes() + allowed.tobytes() + floor.tobytes()
+
+
+_MIRRORS: Final[tuple[tuple[bool, bool], ...]] = (
+    (False, False),
+    (True, False),
+    (False, True),
+    (True, True),
+)
+
+
+def decompose(cells: NDArray[np.int64], scaffold: NDArray[np.int64] | None = None) -> Decomposition:
+    """Split a target into bottom-aligned patches of at most PATCH_CELLS^3 (Algorithm 4).
+
+    cells: (n, 3) int global required cells, non-negative, z = 0 the ground. scaffold: (m, 3)
+    optional cells a block may also occupy (§3.4).
+    """
+    req_cells = _check_cells(cells, "cells")
+    none = np.zeros((0, 3), dtype=np.int64)
+    scaf_cells = _check_cells(scaffold if scaffold is not None else none, "scaffold")
+    every = np.concatenate([req_cells, scaf_cells]) if len(scaf_cells) else req_cells
+    if not len(every):
+        return Decomposition((), (), (), (), 0.0)
+    shape = tuple(int(v) + 1 for v in every.max(axis=0))
+    required = _grid(req_cells, shape)  # type: ignore[arg-type]
+    allowed = required | _grid(scaf_cells, shape)  # type: ignore[arg-type]
+    planes = symmetry_planes(required, allowed)
+    nx, ny, nz = shape
+    patches: list[Patch] = []
+    keys_of: dict[bytes, int] = {}
+    chunks: list[ChunkCuts] = []
+    cost = 0.0
+    W = PATCH_CELLS
+    for z0 in range(0, nz, W):
+        z1 = min(z0 + W, nz)
+        # each chunk's cuts fit its own layers (the walls below a roof need not be cut where
+        # the roof is); the chunk is symmetric wherever the whole target is
+        t = _Target(required[:, :, z0:z1], allowed[:, :, z0:z1])
+        cuts_x, c = _split_axis(t, 0, (slice(0, nx), slice(0, ny)), planes)
+        cost += c
+        cuts_y: list[list[int]] = []
+        for x0, x1 in itertools.pairwise(cuts_x):
+            cy, c = _split_axis(t, 1, (slice(x0, x1), slice(0, ny)), planes)
+            cuts_y.append(cy)
+            cost += c
+        chunks.append(ChunkCuts(z0, tuple(cuts_x), tuple(tuple(v) for v in cuts_y)))
+        for (x0, x1), cy in zip(itertools.pairwise(cuts_x), cuts_y, strict=True):
+            for y0, y1 in itertools.pairwise(cy):
+                a_sub = allowed[x0:x1, y0:y1, z0:z1]
+                if not a_sub.any():
+                    continue
+                req = np.zeros((W, W, W), dtype=bool)
+                alw = np.zeros((W, W, W), dtype=bool)
+                req[: x1 - x0, : y1 - y0, : z1 - z0] = required[x0:x1, y0:y1, z0:z1]
+                alw[: x1 - x0, : y1 - y0, : z1 - z0] = a_sub
+                if z0 == 0:
+                    floor = np.ones((W, W), dtype=bool)
+                else:
+                    floor = np.zeros((W, W), dtype=bool)
+                    floor[: x1 - x0, : y1 - y0] = required[x0:x1, y0:y1, z0 - 1]
+                pid = len(patches)
+                ext = (x1 - x0, y1 - y0)
+                rep, mirror = pid, (False, False)
+                for m in _MIRRORS:
+                    k = _key(
+                        _mirror_local(req, ext, m),
+                        _mirror_local(alw, ext, m),
+                        _mirror_local(floor, ext, m),
+                    )
+                    if k in keys_of:
+                        rep, mirror = keys_of[k], m
+                        break
+                if rep == pid:
+                    keys_of[_key(req, alw, floor)] = pid
+                patches.append(
+                    Patch(pid, (x0, y0, z0), (*ext, z1 - z0), req, alw, floor, rep, mirror)
+                )
+    unique = tuple(p.patch_id for p in patches if p.unique)
+    return Decomposition(tuple(patches), unique, planes, tuple(chunks), cost)
+
+
+# --- reuse and stitching ----------------------------------------------------------------------
+
+
+def mirror_cells(
+    cells: NDArray[np.int64], extent: tuple[int, int], mirror: tuple[bool, bool]
+) -> NDArray[np.int64]:
+    """(k, 3) local cells mirrored in x and/or y within a patch's (nx, ny) extent."""
+    out = np.asarray(cells, dtype=np.int64).reshape(-1, 3).copy()
+    if mirror[0]:
+        out[:, 0] = extent[0] - 1 - out[:, 0]
+    if mirror[1]:
+        out[:, 1] = extent[1] - 1 - out[:, 1]
+    return out
+
+
+def plan_cells(plan: PatchPlan) -> list[NDArray[np.int64]]:
+    """(k, 3) local cells of each placement of a plan, in order."""
+    return [
+        placement_cells(PLANNER_BLOCK_NAMES[int(b)], int(q), (int(a[0]), int(a[1]), int(a[2])))
+        for b, q, a in zip(plan.block_ids, plan.yaws, plan.anchors, strict=True)
+    ]
+
+
+def reconstruct(
+    plan: PatchPlan, source_patch: Patch, target_patch: Patch, mirror: tuple[bool, bool]
+) -> PatchPlan:
+    """The plan of ``target_patch`` from its representative's: each placement's cells mirrored
+    (within the target's extent), then found as a row of the target's own placement table.
+
+    ``decompose`` records ``mirror`` as the mirrors that, applied within the target's extent,
+    map the target's local arrays onto the source's; the same map takes the source's cells to
+    the target's. Raises ReconstructError when a mirrored placement has no row (the catalog
+    is not mirror-closed for it, or the patches are not mirror images)."""
+    table = placement_table(target_patch.allowed)
+    rows: list[int] = []
+    for i, cells in enumerate(plan_cells(plan)):
+        row = table.index_of(mirror_cells(cells, target_patch.extent[:2], mirror))
+        if row is None:
+            raise ReconstructError(
+                f"placement {i} ({PLANNER_BLOCK_NAMES[int(plan.block_ids[i])]}, yaw "
+                f"{int(plan.yaws[i])}) mirrored by {mirror} has no row in patch "
+                f"{target_patch.patch_id}'s placement table (source patch "
+                f"{source_patch.patch_id})"
+            )
+        rows.append(row)
+    idx = np.asarray(rows, dtype=np.int64)
+    return dataclasses.replace(
+        plan,
+        patch_id=target_patch.patch_id,
+        block_ids=table.block_ids[idx].copy(),
+        yaws=table.yaws[idx].copy(),
+        anchors=table.anchors[idx].reshape(-1, 3).copy(),
+        funnel=table.funnel,
+        checkpoint=None,
+    )
+
+
+def patch_plans(
+    decomposition: Decomposition, plans: Mapping[int, PatchPlan]
+) -> dict[int, PatchPlan]:
+    """A plan for every patch: those given, and the rest reconstructed from their
+    representatives' (``plans`` must hold every representative's)."""
+    out: dict[int, PatchPlan] = {}
+    for p in decomposition.patches:
+        if p.patch_id in plans:
+            out[p.patch_id] = plans[p.patch_id]
+        else:
+            rep = decomposition.patch(p.representative)
+            out[p.patch_id] = reconstruct(plans[rep.patch_id], rep, p, p.mirror)
+    return out
+
+
+def stitch(decomposition: Decomposition, plans: Mapping[int, PatchPlan]) -> list[GlobalStep]:
+    """One global build order from the patch plans (missing ones reconstructed).
+
+    Lower z chunks first; within a chunk the patches' placements are interleaved by the
+    placement's lowest global layer (its running maximum along the patch's own sequence, so
+    each patch's order is kept exactly), ties by patch order, so the build rises course by
+    course across the whole chunk.
+    """
+    full = patch_plans(decomposition, plans)
+    items: list[tuple[int, int, int, int, GlobalStep]] = []
+    for p in decomposition.patches:
+        plan = full[p.patch_id]
+        off = np.asarray(p.offset, dtype=np.int64)
+        running = -1
+        for k, (cells, b, q, a) in enumerate(
+            zip(plan_cells(plan), plan.block_ids, plan.yaws, plan.anchors, strict=True)
+        ):
+            g = cells + off
+            running = max(running, int(g[:, 2].min()))
+            ga = np.asarray(a) + off
+            anchor = (int(ga[0]), int(ga[1]), int(ga[2]))
+            step = GlobalStep(PLANNER_BLOCK_NAMES[int(b)], int(q), anchor, g, p.patch_id, k)
+            items.append((p.offset[2], running, p.patch_id, k, step))
+    items.sort(key=lambda t: t[:4])
+    return [t[4] for t in items]
+
+
+def global_cells(decomposition: Decomposition) -> NDArray[np.int64]:
+    """(n, 3) int64 the required cells of every patch, in global indices (a test aid)."""
+    out: list[NDArray[np.int64]] = []
+    for p in decomposition.patches:
+        out.append(np.argwhere(p.required).astype(np.int64) + np.asarray(p.offset))
+    return np.concatenate(out) if out else np.zeros((0, 3), dtype=np.int64)

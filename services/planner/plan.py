@@ -1,0 +1,231 @@
+"""The ``plan`` pipeline: target cells in, a build order and the checker's verdict out.
+
+decompose into 16^3 patches (Algorithm 4) -> solve each unique patch with the chosen strategy
+on an executor (local process pool or Ray) -> reconstruct mirrored and repeated patches ->
+stitch one global order, course by course -> replay it in the buildability checker (§3.3.1),
+with every prefix certified by the stability oracle under the robot's weight. The mask is
+geometric (§3.3.3: the full optimisation is reserved for the checker), so when a prefix does
+not stand the placement that broke it is banned from its patch's table and that patch is
+planned again, up to ``repair_rounds`` times: the checker's verdict feeds back into the mask.
+
+Nothing here touches the bus: the oracle, the executor and the progress sink are given.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from services.planner.buildability import (
+    BuildabilityReport,
+    CertifyOracle,
+    RobotSetup,
+    StateOracle,
+    check_buildability,
+)
+from services.planner.executors import Executor, PatchResult
+from services.planner.patches import (
+    Decomposition,
+    GlobalStep,
+    decompose,
+    mirror_cells,
+    patch_plans,
+    stitch,
+)
+from services.planner.placements import STAGGER_ROLE, WORKSPACE_CELLS
+from services.planner.search import SearchSettings
+from services.planner.tasks import PatchPlan, PatchTask, Strategy
+
+if TYPE_CHECKING:  # keeps torch out of search-only imports
+    from services.planner.learn import TrainSettings
+
+REPAIR_ROUNDS = 8
+"""Default rounds of physics feedback: each bans one placement the checker found unstable."""
+
+ProgressFn = Callable[[str, float, str], None]
+"""(stage, fraction done 0..1, message)."""
+
+
+def pretrain_target() -> NDArray[np.bool_]:
+    """The canonical warm-start structure (§3.4.2): the hardware cantilever of §5.3.3, a 2x4
+    column six courses tall under a two-course 6x4 deck overhanging four cells, (16,)*3."""
+    W = WORKSPACE_CELLS
+    req = np.zeros((W, W, W), dtype=bool)
+    req[0:2, 0:4, 0:6] = True
+    req[0:6, 0:4, 6:8] = True
+    return req
+
+
+@dataclass(frozen=True)
+class PlanSettings:
+    strategy: Strategy = "search"
+    seed: int = 0
+    search: SearchSettings = field(default_factory=SearchSettings)
+    train: TrainSettings | None = None
+    warm_start: bytes | None = None
+    robots: RobotSetup = field(default_factory=RobotSetup)
+    certify: bool = True
+    repair_rounds: int = REPAIR_ROUNDS
+    """Times a patch may be planned again without a placement whose prefix did not stand."""
+
+
+@dataclass
+class PlanOutcome:
+    """Everything the reply and the bench report: the order, the patches, the verdict."""
+
+    steps: list[GlobalStep]
+    decomposition: Decomposition
+    results: dict[int, PatchResult]
+    plans: dict[int, PatchPlan]
+    report: BuildabilityReport | None
+    coverage: float
+    voxels_required: int
+    voxels_used: int
+    unstable_voxels: int
+    plan_s: float
+    certify_s: float
+
+    @property
+    def stagger_fraction(self) -> float:
+        if not self.steps:
+            return 0.0
+        staggers = sum(1 for s in self.steps if STAGGER_ROLE[s.block_name] != "flat")
+        return staggers / len(self.steps)
+
+    def legal_counts(self) -> list[int]:
+        """Legal placements per step over every solved patch's sequence (Fig. 6.3b)."""
+        out: list[int] = []
+        for plan in self.plans.values():
+            out.extend(plan.legal_counts[:-1] if len(plan.legal_counts) > 1 else [])
+        return out
+
+
+def _tasks(dec: Decomposition, settings: PlanSettings) -> list[PatchTask]:
+    tasks = []
+    for pid in dec.unique_ids:
+        p = dec.patch(pid)
+        tasks.append(
+            PatchTask(
+                patch_id=pid,
+                required=p.required,
+                allowed=p.allowed,
+                floor=p.floor,
+                strategy=settings.strategy,
+                seed=settings.seed,
+                search=settings.search,
+                train=settings.train,
+                warm_start=settings.warm_start,
+            )
+        )
+    return tasks
+
+
+def plan_target(
+    cells: NDArray[np.int64],
+    settings: PlanSettings,
+    executor: Executor,
+    oracle: CertifyOracle | None,
+    scaffold: NDArray[np.int64] | None = None,
+    progress: ProgressFn | None = None,
+    judge: StateOracle | None = None,
+) -> PlanOutcome:
+    """Plan a build order for ``cells`` ((n, 3) global cells, z = 0 the ground).
+
+    oracle certifies every prefix (None: no physics check); judge, one state's verdict, lets
+    the checker try other stances where the robot's first choice does not hold."""
+    t0 = time.perf_counter()
+
+    def say(stage: str, fraction: float, message: str) -> None:
+        if progress is not None:
+            progress(stage, fraction, message)
+
+    cells = np.asarray(cells, dtype=np.int64).reshape(-1, 3)
+    say("decompose", 0.0, f"{len(cells)} voxels")
+    dec = decompose(cells, scaffold)
+    tasks = _tasks(dec, settings)
+    say("solve", 0.05, f"{len(dec.patches)} patches, {len(tasks)} unique")
+    done: list[int] = []
+
+    def on_done(result: PatchResult) -> None:
+        done.append(result.patch_id)
+        say(
+            "solve",
+            0.05 + 0.8 * len(done) / max(len(tasks), 1),
+            f"patch {result.patch_id}: coverage {result.coverage:.2f} ({result.stop})",
+        )
+
+    results = {r.patch_id: r for r in executor.map(tasks, on_done)}
+    required = {tuple(c) for c in cells.tolist()}
+    plan_s = certify_s = 0.0
+    banned: dict[int, list[NDArray[np.int64]]] = {}
+    for round_ in range(settings.repair_rounds + 1):
+        solved = {pid: r for pid, r in results.items() if isinstance(r, PatchPlan)}
+        # a patch whose task failed outright leaves the patches that mirror it unplanned too
+        planned = _only_solved(dec, solved)
+        steps = stitch(planned, solved)
+        plans = patch_plans(planned, solved)
+        plan_s = time.perf_counter() - t0 - certify_s
+        used_cells = (
+            np.concatenate([s.cells for s in steps]) if steps else np.zeros((0, 3), np.int64)
+        )
+        covered = sum(1 for c in used_cells.tolist() if tuple(c) in required)
+        coverage = covered / len(required) if required else 1.0
+        report = None
+        unstable = 0
+        if not (settings.certify and oracle is not None and steps):
+            break
+        say("certify", 0.87, f"{len(steps)} prefixes (round {round_})")
+        t1 = time.perf_counter()
+        ids = [f"{k}:{s.block_name}" for k, s in enumerate(steps)]
+        report = check_buildability([s.cells for s in steps], oracle, settings.robots, ids, judge)
+        certify_s += time.perf_counter() - t1
+        failing = set(report.failing_block_ids)
+        unstable = sum(len(s.cells) for k, s in enumerate(steps) if ids[k] in failing)
+        if report.buildable or report.cause != "unstable" or round_ == settings.repair_rounds:
+            break
+        # physics in the loop: the placement whose prefix does not stand is taken out of its
+        # patch's table, and that patch is planned again (mirrors follow their representative)
+        bad = steps[int(report.first_failing_step or 0)]
+        patch = dec.patch(bad.patch_id)
+        rep = dec.patch(patch.representative)
+        local = bad.cells - np.asarray(patch.offset, dtype=np.int64)
+        banned.setdefault(rep.patch_id, []).append(
+            mirror_cells(local, patch.extent[:2], patch.mirror)
+        )
+        say("repair", 0.87, f"round {round_ + 1}: patch {rep.patch_id} without {bad.block_name}")
+        retry = [
+            dataclasses.replace(t, banned=tuple(banned[rep.patch_id]))
+            for t in tasks
+            if t.patch_id == rep.patch_id
+        ]
+        for r in executor.map(retry):
+            results[r.patch_id] = r
+    say("done", 1.0, f"coverage {coverage:.3f}")
+    return PlanOutcome(
+        steps=steps,
+        decomposition=dec,
+        results=results,
+        plans=plans,
+        report=report,
+        coverage=coverage,
+        voxels_required=len(required),
+        voxels_used=len(used_cells),
+        unstable_voxels=unstable,
+        plan_s=plan_s,
+        certify_s=certify_s,
+    )
+
+
+def _only_solved(dec: Decomposition, solved: dict[int, PatchPlan]) -> Decomposition:
+    """The decomposition without the patches whose representative has no plan."""
+    return dataclasses.replace(
+        dec,
+        patches=tuple(p for p in dec.patches if p.representative in solved),
+        unique_ids=tuple(u for u in dec.unique_ids if u in solved),
+    )
