@@ -33,6 +33,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bus.py
 	$(BIN)/python bench/stability.py
 	$(BIN)/python bench/patterns.py
+	$(BIN)/python bench/planner.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache

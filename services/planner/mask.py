@@ -216,6 +216,11 @@ def _tileable(
         depth_x[depth], depth_y[depth], depth_rect[depth] = x, y, -1
 
 
+tileable = _tileable
+"""The residual guard's exact tiling test, for other modules: ``tileable(region, n, W, rects,
+budget)`` with region the first n cells (x * W + y) of one layer's region."""
+
+
 @numba.njit(cache=True)
 def _residual_ok(
     i: int, cells: NDArray[np.int64], n_cells: NDArray[np.int64],
