@@ -119,33 +119,6 @@ def mask_tables(table: PlacementTable) -> MaskTables:
 
 
 @numba.njit(cache=True)
-def _free(
-    c: int, allowed: NDArray[np.bool_], occ: NDArray[np.bool_], blk: NDArray[np.bool_]
-) -> bool:
-    return allowed[c] and not occ[c] and not blk[c]
-
-
-@numba.njit(cache=True)
-def _in_free_window(
-    x: int, y: int, z: int, W: int,
-    allowed: NDArray[np.bool_], occ: NDArray[np.bool_], blk: NDArray[np.bool_],
-) -> bool:  # fmt: skip
-    for dx in (-1, 0):
-        for dy in (-1, 0):
-            x0, y0 = x + dx, y + dy
-            if x0 < 0 or y0 < 0 or x0 + 1 >= W or y0 + 1 >= W:
-                continue
-            ok = True
-            for ex in (0, 1):
-                for ey in (0, 1):
-                    if not _free(((x0 + ex) * W + y0 + ey) * W + z, allowed, occ, blk):
-                        ok = False
-            if ok:
-                return True
-    return False
-
-
-@numba.njit(cache=True)
 def _tileable(
     region: NDArray[np.int64], n: int, W: int, rects: NDArray[np.int64], budget: int
 ) -> bool:
@@ -153,13 +126,22 @@ def _tileable(
 
     Depth-first on bit rows (one int64 of y bits per x): the first uncovered cell in (x, y)
     order must be some rectangle's minimum corner."""
+    rows = np.zeros(W, dtype=np.int64)
+    for k in range(n):
+        rows[region[k] // W] |= np.int64(1) << (region[k] % W)
+    return _tileable_rows(rows, n, W, rects, budget)
+
+
+@numba.njit(cache=True)
+def _tileable_rows(
+    region_rows: NDArray[np.int64], n: int, W: int, rects: NDArray[np.int64], budget: int
+) -> bool:
+    """``_tileable`` on a region given as bit rows (bit y of ``region_rows[x]``), n cells."""
     if n == 0:
         return True
     if n % 2:
         return False
-    rows = np.zeros(W, dtype=np.int64)
-    for k in range(n):
-        rows[region[k] // W] |= np.int64(1) << (region[k] % W)
+    rows = region_rows.copy()
     max_depth = n // 4 + 1
     depth_x = np.empty(max_depth, dtype=np.int64)
     depth_y = np.empty(max_depth, dtype=np.int64)
@@ -222,77 +204,104 @@ budget)`` with region the first n cells (x * W + y) of one layer's region."""
 
 
 @numba.njit(cache=True)
+def _popcount(v: int) -> int:
+    c = 0
+    while v:
+        v &= v - 1
+        c += 1
+    return c
+
+
+@numba.njit(cache=True)
+def _free_rows(
+    W: int, occ: NDArray[np.bool_], cells_ok: NDArray[np.bool_], out: NDArray[np.int64]
+) -> None:
+    """out[z, x]: bit y set where cell (x, y, z) is in ``cells_ok`` and not filled."""
+    out[:, :] = 0
+    for x in range(W):
+        for y in range(W):
+            base = (x * W + y) * W
+            bit = np.int64(1) << y
+            for z in range(W):
+                if cells_ok[base + z] and not occ[base + z]:
+                    out[z, x] |= bit
+
+
+@numba.njit(cache=True)
 def _residual_ok(
     i: int, cells: NDArray[np.int64], n_cells: NDArray[np.int64],
     z_lo: NDArray[np.int64], z_hi: NDArray[np.int64], W: int,
-    occ: NDArray[np.bool_], required: NDArray[np.bool_], allowed: NDArray[np.bool_],
-    parity_layer: NDArray[np.bool_], blk: NDArray[np.bool_], stamp: NDArray[np.int64],
-    stack: NDArray[np.int64], counter: NDArray[np.int64], region: NDArray[np.int64],
-    rects: NDArray[np.int64], max_cells: int, budget: int,
+    free_allowed: NDArray[np.int64], free_required: NDArray[np.int64],
+    parity_layer: NDArray[np.bool_], rects: NDArray[np.int64], max_cells: int, budget: int,
+    B: NDArray[np.int64], A: NDArray[np.int64], R: NDArray[np.int64], S: NDArray[np.int64],
+    comp: NDArray[np.int64], cov: NDArray[np.int64],
 ) -> bool:  # fmt: skip
-    for k in range(n_cells[i]):
-        blk[cells[i, k]] = True
-    ok = True
+    """The residual guard on bit rows (one int64 of y bits per x) of each layer it touches:
+    every region of unfilled required cells next to the placement lies in 2x2 windows of free
+    allowed cells and, in a layer without scaffold, is even, colour-balanced and tileable."""
+    full = (np.int64(1) << W) - 1
+    even_bits = np.int64(0)
+    for y in range(0, W, 2):
+        even_bits |= np.int64(1) << y
+    odd_bits = full & ~even_bits
     for z in range(z_lo[i], z_hi[i] + 1):
-        counter[0] += 1
-        mark = counter[0]
+        B[:] = 0
         for k in range(n_cells[i]):
             c = cells[i, k]
-            if c % W != z:
-                continue
-            cx, cy = c // (W * W), (c // W) % W
-            for nb in range(4):
-                nx = cx + (1 if nb == 0 else -1 if nb == 1 else 0)
-                ny = cy + (1 if nb == 2 else -1 if nb == 3 else 0)
-                if nx < 0 or ny < 0 or nx >= W or ny >= W:
-                    continue
-                start = (nx * W + ny) * W + z
-                if stamp[nx * W + ny] == mark or not required[start] or occ[start] or blk[start]:
-                    continue
-                # flood the region of unfilled required cells that holds ``start``
-                stamp[nx * W + ny] = mark
-                top = 0
-                stack[0] = nx * W + ny
-                top = 1
-                area = 0
-                colour = 0
-                while top > 0:
-                    top -= 1
-                    xy = stack[top]
-                    x, y = xy // W, xy % W
-                    region[area] = xy
-                    area += 1
-                    colour += 1 if (x + y) % 2 == 0 else -1
-                    if not _in_free_window(x, y, z, W, allowed, occ, blk):
-                        ok = False
-                        break
-                    for nb2 in range(4):
-                        mx = x + (1 if nb2 == 0 else -1 if nb2 == 1 else 0)
-                        my = y + (1 if nb2 == 2 else -1 if nb2 == 3 else 0)
-                        if mx < 0 or my < 0 or mx >= W or my >= W:
-                            continue
-                        m = (mx * W + my) * W + z
-                        if stamp[mx * W + my] == mark or not required[m] or occ[m] or blk[m]:
-                            continue
-                        stamp[mx * W + my] = mark
-                        stack[top] = mx * W + my
-                        top += 1
-                if ok and parity_layer[z] and (area % 2 != 0 or colour != 0):
-                    ok = False
-                if (
-                    ok and parity_layer[z] and area <= max_cells
-                    and not _tileable(region, area, W, rects, budget)
-                ):  # fmt: skip
-                    ok = False
-                if not ok:
-                    break
-            if not ok:
-                break
-        if not ok:
-            break
-    for k in range(n_cells[i]):
-        blk[cells[i, k]] = False
-    return ok
+            if c % W == z:
+                B[c // (W * W)] |= np.int64(1) << ((c // W) % W)
+        any_seed = False
+        for x in range(W):
+            A[x] = free_allowed[z, x] & ~B[x]
+            R[x] = free_required[z, x] & ~B[x]
+            grown = ((B[x] << 1) | (B[x] >> 1)) & full
+            if x > 0:
+                grown |= B[x - 1]
+            if x < W - 1:
+                grown |= B[x + 1]
+            S[x] = grown & R[x]
+            if S[x]:
+                any_seed = True
+        if not any_seed:
+            continue
+        for x in range(W):  # cells inside some 2x2 window of free allowed cells
+            cov[x] = 0
+        for x in range(W - 1):
+            w2 = A[x] & (A[x] >> 1) & A[x + 1] & (A[x + 1] >> 1)
+            cov[x] |= w2 | (w2 << 1)
+            cov[x + 1] |= w2 | (w2 << 1)
+        for x0 in range(W):
+            while S[x0]:
+                low = S[x0] & -S[x0]
+                comp[:] = 0
+                comp[x0] = low
+                changed = True
+                while changed:  # flood the region of unfilled required cells from the seed
+                    changed = False
+                    for x in range(W):
+                        grown = comp[x] | ((comp[x] << 1) & full) | (comp[x] >> 1)
+                        if x > 0:
+                            grown |= comp[x - 1]
+                        if x < W - 1:
+                            grown |= comp[x + 1]
+                        grown &= R[x]
+                        if grown != comp[x]:
+                            comp[x] = grown
+                            changed = True
+                count = 0
+                black = 0
+                for x in range(W):
+                    if comp[x] & ~cov[x]:
+                        return False  # a one-cell-wide slit
+                    count += _popcount(comp[x])
+                    black += _popcount(comp[x] & (even_bits if x % 2 == 0 else odd_bits))
+                    S[x] &= ~comp[x]
+                if parity_layer[z]:
+                    if count % 2 or 2 * black != count:
+                        return False
+                    if count <= max_cells and not _tileable_rows(comp, count, W, rects, budget):
+                        return False
+    return True
 
 
 @numba.njit(cache=True)
@@ -306,11 +315,17 @@ def _legal_kernel(
     required: NDArray[np.bool_], allowed: NDArray[np.bool_], floor: NDArray[np.bool_],
     parity_layer: NDArray[np.bool_], guard: bool, out: NDArray[np.bool_],
 ) -> int:  # fmt: skip
-    blk = np.zeros(W * W * W, dtype=np.bool_)
-    stamp = np.zeros(W * W, dtype=np.int64)
-    stack = np.empty(W * W, dtype=np.int64)
-    counter = np.zeros(1, dtype=np.int64)
-    region = np.empty(W * W, dtype=np.int64)
+    free_allowed = np.zeros((W, W), dtype=np.int64)
+    free_required = np.zeros((W, W), dtype=np.int64)
+    if guard:
+        _free_rows(W, occ, allowed, free_allowed)
+        _free_rows(W, occ, required, free_required)
+    B = np.zeros(W, dtype=np.int64)
+    A = np.zeros(W, dtype=np.int64)
+    R = np.zeros(W, dtype=np.int64)
+    S = np.zeros(W, dtype=np.int64)
+    comp = np.zeros(W, dtype=np.int64)
+    cov = np.zeros(W, dtype=np.int64)
     n_legal = 0
     for i in range(cells.shape[0]):
         out[i] = False
@@ -346,9 +361,8 @@ def _legal_kernel(
         if not supported:
             continue
         if guard and not _residual_ok(  # 6. residual guard
-            i, cells, n_cells, z_lo, z_hi, W, occ, required, allowed, parity_layer,
-            blk, stamp, stack, counter, region, RECTANGLES, TILE_CHECK_MAX_CELLS,
-            TILE_CHECK_NODE_BUDGET,
+            i, cells, n_cells, z_lo, z_hi, W, free_allowed, free_required, parity_layer,
+            RECTANGLES, TILE_CHECK_MAX_CELLS, TILE_CHECK_NODE_BUDGET, B, A, R, S, comp, cov,
         ):  # fmt: skip
             continue
         out[i] = True
