@@ -47,6 +47,9 @@ def handle_pattern(request: PatternRequest) -> PatternReply:
     )
 
 
+MAX_PLAN_VOXELS = 100_000
+"""Largest target ``plan`` takes, voxels: ten times the largest of Table D.3 (Bhutan house)."""
+
 PRETRAIN_STRUCTURE = "pretrain-cantilever"
 """The registry's name for the warm-start policy (§3.4.2: patch-trained targets warm-start
 from the cantilever checkpoint)."""
@@ -185,6 +188,11 @@ def handle_plan(
         raise PlanningError("the target has no cells", "target.cells")
     if cells.min() < 0:
         raise PlanningError("target cells must be non-negative grid indices", "target.cells")
+    if len(cells) > MAX_PLAN_VOXELS:
+        raise PlanningError(
+            f"the target has {len(cells)} voxels; plan takes at most {MAX_PLAN_VOXELS}",
+            "target.cells",
+        )
     scaffold = (
         None
         if request.scaffold is None

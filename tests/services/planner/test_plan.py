@@ -1,0 +1,99 @@
+"""The plan pipeline: patches, solve, stitch, check, and the checker's feedback into the mask."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from services.planner.buildability import CertifyOutcome, RobotSetup, Stance
+from services.planner.executors import OnDone, PatchResult
+from services.planner.plan import PlanSettings, plan_target
+from services.planner.tasks import PatchTask, solve_patch
+from services.stability.certify import certify
+from services.stability.types import Block, RobotStance
+
+
+class InlineExecutor:
+    """Solves tasks in this process, in order (the executors' contract without processes)."""
+
+    def __init__(self) -> None:
+        self.tasks: list[PatchTask] = []
+
+    def map(self, tasks: Sequence[PatchTask], on_done: OnDone | None = None) -> list[PatchResult]:
+        out: list[PatchResult] = []
+        for t in tasks:
+            self.tasks.append(t)
+            r = solve_patch(t)
+            out.append(r)
+            if on_done is not None:
+                on_done(r)
+        return out
+
+    def close(self) -> None:
+        pass
+
+
+def physics(blocks: Sequence[tuple[str, np.ndarray]], stances: Sequence[Sequence[Stance]]):
+    report = certify(
+        [Block(b, c) for b, c in blocks],
+        [[RobotStance(feet_cells=s.feet_cells, mass_kg=s.mass_kg) for s in st] for st in stances],
+    )
+    return CertifyOutcome(
+        report.all_stand,
+        report.first_failing_step,
+        tuple(v.block_id for v in report.first_failing),
+        report.total_s,
+        tuple(v.step for v in report.steps if not v.stable),
+    )
+
+
+def _cells(occ: np.ndarray) -> np.ndarray:
+    return np.argwhere(occ).astype(np.int64)
+
+
+def test_symmetric_wall_is_planned_once_and_mirrored() -> None:
+    occ = np.zeros((28, 2, 4), dtype=bool)
+    occ[:, :, :] = True
+    occ[12:16, :, 0:2] = False  # a doorway in the middle: symmetric about x = 14
+    out = plan_target(_cells(occ), PlanSettings(), InlineExecutor(), physics)
+    assert out.coverage == 1.0
+    assert out.report is not None and out.report.buildable
+    assert len(out.decomposition.patches) == 2 and len(out.decomposition.unique_ids) == 1
+    placed = np.concatenate([s.cells for s in out.steps])
+    assert len(placed) == occ.sum() == len({tuple(c) for c in placed.tolist()})
+
+
+def test_an_unstable_placement_is_banned_and_its_patch_planned_again() -> None:
+    occ = np.zeros((8, 4, 2), dtype=bool)
+    occ[:] = True
+    first = plan_target(_cells(occ), PlanSettings(certify=False), InlineExecutor(), None)
+    k0 = next(k for k, s in enumerate(first.steps) if s.anchor[2] == 1)
+    refused = f"{k0}:{first.steps[k0].block_name}"
+    refused_cells = {tuple(c) for c in first.steps[k0].cells.tolist()}
+    calls: list[int] = []
+
+    def picky(blocks, _stances):  # a physics that will not carry that one placement
+        calls.append(len(blocks))
+        for k, (block_id, cells) in enumerate(blocks):
+            if block_id == refused and {tuple(c) for c in cells.tolist()} == refused_cells:
+                return CertifyOutcome(False, k, (block_id,), 0.0, (k,))
+        return CertifyOutcome(True, None, (), 0.0, ())
+
+    executor = InlineExecutor()
+    out = plan_target(_cells(occ), PlanSettings(robots=RobotSetup(mode="none")), executor, picky)
+    assert len(executor.tasks) == 2 and len(executor.tasks[1].banned) == 1
+    assert out.coverage == 1.0
+    assert out.report is not None and out.report.buildable
+    for s in out.steps:  # the refused placement is not used again
+        assert {tuple(c) for c in s.cells.tolist()} != refused_cells
+    assert len(calls) == 2
+
+
+def test_checker_verdicts_come_back_with_the_plan() -> None:
+    occ = np.zeros((4, 4, 2), dtype=bool)
+    occ[:] = True
+    out = plan_target(_cells(occ), PlanSettings(), InlineExecutor(), physics)
+    assert out.report is not None and out.report.buildable
+    assert out.voxels_required == out.voxels_used == 32
+    assert out.unstable_voxels == 0
