@@ -139,6 +139,7 @@ def row(name: str, strategy: str, seed: int | None, out: PlanOutcome, wall_s: fl
         "blocks": len(out.steps),
         "stagger_fraction": out.stagger_fraction,
         "patch_steps": [p.env_steps for p in unique],
+        "patch_stops": [p.stop for p in unique],
         "patch_s": [p.solve_s for p in unique],
     }
 
@@ -217,6 +218,14 @@ def main() -> int:
             f"rl per patch: median {statistics.median(steps):.0f} env steps, "
             f"{statistics.median(secs):.1f} s; worst {max(steps)} steps, {max(secs):.1f} s; "
             f"{sps:.0f} env steps/s in training (evaluations included)"
+        )
+        stops: dict[str, int] = {}
+        for r in rl:
+            for stop in r["patch_stops"]:
+                stops[stop] = stops.get(stop, 0) + 1
+        print(
+            "rl unique patches by what produced their sequence (complete: the policy's own "
+            f"rollout; guided: policy-ordered search; search: the search's order): {stops}"
         )
     counts = [r["legal_median"] for r in body]
     print(f"legal placements per step, median over structures: {statistics.median(counts):.0f}")

@@ -199,21 +199,28 @@ class AssemblyEnv(gym.Env[NDArray[np.float32], np.int64]):
         }
 
     def _observe(self) -> NDArray[np.float32]:
-        W = self.ws.size
-        occ = self.state.occupancy()
-        req = self.ws.required
-        obs = np.zeros((N_CHANNELS, W, W, W), dtype=np.float32)
-        obs[0] = occ
-        obs[1] = req
-        obs[2] = ((self.state.top.reshape(W, W) + 1) / W)[:, :, None]
-        left = self.state.layer_left.astype(np.float64)
-        total = np.maximum(self._required_layer, 1.0)
-        completion = np.where(self._required_layer > 0, 1.0 - left / total, 1.0)
-        obs[3] = completion[None, None, :]
-        obs[4, :, :, 0] = self.ws.floor
-        obs[4, :, :, 1:] = occ[:, :, :-1]
-        obs[5] = (req & ~occ) * (left / total)[None, None, :]
-        open_layers = np.flatnonzero(self.state.layer_left)
-        if len(open_layers):
-            obs[6, :, :, int(open_layers[0])] = 1.0
-        return obs
+        return observe(self.state)
+
+
+def observe(state: BuildState) -> NDArray[np.float32]:
+    """The seven channels of B.2 for a build state (module docstring), float32 (7, W, W, W)."""
+    ws = state.ws
+    W = ws.size
+    occ = state.occupancy()
+    req = ws.required
+    required_layer = req.sum(axis=(0, 1)).astype(np.float64)
+    obs = np.zeros((N_CHANNELS, W, W, W), dtype=np.float32)
+    obs[0] = occ
+    obs[1] = req
+    obs[2] = ((state.top.reshape(W, W) + 1) / W)[:, :, None]
+    left = state.layer_left.astype(np.float64)
+    total = np.maximum(required_layer, 1.0)
+    completion = np.where(required_layer > 0, 1.0 - left / total, 1.0)
+    obs[3] = completion[None, None, :]
+    obs[4, :, :, 0] = ws.floor
+    obs[4, :, :, 1:] = occ[:, :, :-1]
+    obs[5] = (req & ~occ) * (left / total)[None, None, :]
+    open_layers = np.flatnonzero(state.layer_left)
+    if len(open_layers):
+        obs[6, :, :, int(open_layers[0])] = 1.0
+    return obs

@@ -11,6 +11,8 @@ and returns the best build that a deterministic masked rollout of it produced::
         no better coverage than before this outer iteration -> patience += 1
         patience == outer_patience -> stop "patience"
     -> stop "max_outer"
+    short of full coverage: the policy orders a bounded search on the same mask -> "guided";
+        failing that, the search planner's own order -> "search" (both reported per patch)
 
 The evaluation is what ends most runs: §6.2.1 reports a median patch cost of 1,024 environment
 steps and half the patches solved "at the first evaluation", so training stops as soon as a
@@ -33,16 +35,26 @@ import time
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
+import numpy as np
 import torch
+from numpy.typing import NDArray
 from sb3_contrib import MaskablePPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from services.planner.env import AssemblyEnv, size_factor
+from services.planner.env import AssemblyEnv, observe, size_factor
 from services.planner.policy import policy_kwargs
+from services.planner.search import (
+    SearchSettings,
+    constrained_order,
+    preference,
+    search_plan,
+)
 from services.planner.state import BuildState, Workspace
 
-Stop = Literal["complete", "patience", "max_outer", "time", "steps", "dead_start"]
+Stop = Literal[
+    "complete", "guided", "search", "patience", "max_outer", "time", "steps", "dead_start"
+]
 
 
 @dataclass(frozen=True)
@@ -81,6 +93,18 @@ class TrainSettings:
     """Outer retrain loops at most (Table B.1; the interface imposes no cap)."""
     outer_patience: int = 2
     """Outer loops without a better best coverage before giving up (Table B.1)."""
+    min_improvement: float = 0.01
+    """Gain in best coverage an outer loop must make to count as an improvement: without it a
+    patch whose rollouts creep up by a block per loop trains for all 60 loops."""
+    guided_fallback: bool = True
+    """When training ends short of full coverage, let the trained policy order a bounded
+    depth-first search on the same table and mask (the policy proposes, backtracking
+    completes; stop "guided"), and if that fails too, the search planner's own order (stop
+    "search"): the per-patch stop says which of the three produced the sequence."""
+    guided_node_budget: int = 20_000
+    """Placements the guided search may try (the search planner's own budget)."""
+    guided_time_limit_s: float = 60.0
+    """Wall-clock limit of the guided search, seconds."""
     eval_every_steps: int = 1024
     """Environment steps between deterministic evaluations (§6.2.1: the median patch costs
     1,024 steps and half the patches are solved at the first evaluation). SB3 collects whole
@@ -197,6 +221,32 @@ def evaluate(model: MaskablePPO, env: AssemblyEnv) -> Rollout:
     return Rollout(rows, counts, env.state.coverage, env.state.complete)
 
 
+def guided_search(model: MaskablePPO, ws: Workspace, settings: TrainSettings) -> Rollout:
+    """A depth-first search on the workspace's table and mask whose every node tries the
+    placements covering the most constrained cell first and the reward's preferred blocks
+    first (as the search planner does), with the trained policy's probabilities breaking the
+    ties, most likely first."""
+    policy = model.policy
+    preferred = preference(ws).astype(np.float64)
+
+    def order(state: BuildState, legal: NDArray[np.bool_]) -> list[int]:
+        idx = np.flatnonzero(legal)
+        obs_tensor, _ = policy.obs_to_tensor(observe(state))
+        with torch.no_grad():
+            dist = policy.get_distribution(obs_tensor, action_masks=legal[None, :])
+            categorical = dist.distribution
+            assert isinstance(categorical, torch.distributions.Categorical)
+            probs = categorical.probs[0].cpu().numpy()
+        score = preferred.copy()
+        score[idx] += probs[idx]  # probabilities lie in [0, 1): a tie-break inside one rank
+        return constrained_order(state, legal, score)
+
+    result = search_plan(
+        ws, SearchSettings(settings.guided_node_budget, settings.guided_time_limit_s), order
+    )
+    return Rollout(result.placements, result.legal_counts, result.coverage, result.complete)
+
+
 def make_model(ws: Workspace, settings: TrainSettings, seed: int, lr: _Anneal) -> MaskablePPO:
     """MaskablePPO on a ``DummyVecEnv`` of ``settings.n_envs`` envs of ``ws`` (Table B.1)."""
     vec = DummyVecEnv([lambda: AssemblyEnv(ws) for _ in range(settings.n_envs)])
@@ -308,11 +358,25 @@ def train_patch(
         if halted is not None:
             stop = halted
             break
-        stale = 0 if best.coverage > before else stale + 1
+        stale = 0 if best.coverage >= before + settings.min_improvement else stale + 1
         if stale >= settings.outer_patience:
             stop = "patience"
             break
     env_steps = int(model.num_timesteps)
+    if not best.complete and settings.guided_fallback and stop != "dead_start":
+        guided = guided_search(model, ws, settings)
+        if guided.coverage > best.coverage:
+            best = guided
+        if guided.complete:
+            stop = "guided"
+        else:  # the search planner's own order, reported as such
+            plain = search_plan(
+                ws, SearchSettings(settings.guided_node_budget, settings.guided_time_limit_s)
+            )
+            if plain.coverage > best.coverage:
+                best = Rollout(plain.placements, plain.legal_counts, plain.coverage, plain.complete)
+            if plain.complete:
+                stop = "search"
     return TrainResult(
         placements=best.placements,
         coverage=best.coverage,

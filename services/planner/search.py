@@ -22,6 +22,7 @@ sequence under this mask exists (a dead end), one that runs out of budget has no
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Final
 
@@ -162,9 +163,18 @@ def preference(ws: Workspace) -> NDArray[np.int64]:
     return rank
 
 
-def _options(state: BuildState, legal: NDArray[np.bool_], rank: NDArray[np.int64]) -> list[int]:
+def constrained_order(
+    state: BuildState, legal: NDArray[np.bool_], score: NDArray[np.floating] | NDArray[np.int64]
+) -> list[int]:
     """Every legal placement: those covering the most constrained open cell first, each group
-    best first, so the search stays complete while it tries the forced moves early."""
+    by ``score`` (per table row, higher first), so the search stays complete while it tries
+    the forced moves early."""
+    return _options(state, legal, score)
+
+
+def _options(
+    state: BuildState, legal: NDArray[np.bool_], rank: NDArray[np.floating] | NDArray[np.int64]
+) -> list[int]:
     idx = np.flatnonzero(legal)
     if not len(idx):
         return []
@@ -185,8 +195,18 @@ def _options(state: BuildState, legal: NDArray[np.bool_], rank: NDArray[np.int64
     return [int(i) for i in idx[order]]
 
 
-def search_plan(ws: Workspace, settings: SearchSettings | None = None) -> SearchResult:
-    """Depth-first search for a sequence covering every required cell of ``ws``."""
+Order = Callable[[BuildState, NDArray[np.bool_]], list[int]]
+"""Which legal placements a node tries, best first (default: ``_options``)."""
+
+
+def search_plan(
+    ws: Workspace, settings: SearchSettings | None = None, order: Order | None = None
+) -> SearchResult:
+    """Depth-first search for a sequence covering every required cell of ``ws``.
+
+    order: the placements to try at a node, best first; by default those covering the most
+    constrained cell first, each group by the reward's preferences. The learner passes its
+    policy's ranking instead (``learn.guided_search``)."""
     settings = settings or SearchSettings()
     t0 = time.perf_counter()
     rank = preference(ws)
@@ -196,7 +216,11 @@ def search_plan(ws: Workspace, settings: SearchSettings | None = None) -> Search
     h = 0
     dead: set[int] = set()
     legal = state.legal()
-    stack: list[tuple[list[int], int]] = [(_options(state, legal, rank), 0)]
+
+    def choices(st: BuildState, lg: NDArray[np.bool_]) -> list[int]:
+        return order(st, lg) if order is not None else _options(st, lg, rank)
+
+    stack: list[tuple[list[int], int]] = [(choices(state, legal), 0)]
     counts: list[int] = [int(legal.sum())]
     best: tuple[float, list[int], list[int]] = (state.coverage, [], [])
     nodes = backtracks = 0
@@ -237,7 +261,7 @@ def search_plan(ws: Workspace, settings: SearchSettings | None = None) -> Search
         counts.append(int(legal.sum()))
         if state.coverage > best[0]:
             best = (state.coverage, list(state.placed), list(counts))
-        stack.append((_options(state, legal, rank), 0))
+        stack.append((choices(state, legal), 0))
     if state.complete:
         best = (1.0, list(state.placed), list(counts))
     coverage, placements, legal_counts = best

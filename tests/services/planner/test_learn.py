@@ -169,9 +169,22 @@ def test_untileable_start_returns_at_once() -> None:
 
 
 def test_time_limit_stops_training() -> None:
-    r = train_patch(cantilever(), TrainSettings(time_limit_s=0.0), seed=0, warm_start=None)
+    settings = TrainSettings(time_limit_s=0.0, guided_fallback=False)
+    r = train_patch(cantilever(), settings, seed=0, warm_start=None)
     assert r.stop in {"time", "complete"}
     assert r.env_steps < 4 * 128 + 1
+
+
+def test_an_unfinished_policy_hands_over_to_the_guided_search() -> None:
+    r = train_patch(cantilever(), TrainSettings(time_limit_s=0.0), seed=0, warm_start=None)
+    assert r.stop in {"guided", "search", "complete"}
+    assert r.complete and r.coverage == 1.0
+    ws = cantilever()
+    s = BuildState(ws)
+    for row in r.placements:
+        assert s.legal()[row]
+        s.place(row)
+    assert s.complete
 
 
 def test_outer_loop_gives_up_on_a_target_it_cannot_finish() -> None:
@@ -182,7 +195,13 @@ def test_outer_loop_gives_up_on_a_target_it_cannot_finish() -> None:
     req[5:7, 5:8, :] = False
     ws = workspace(req)
     settings = TrainSettings(
-        n_envs=2, n_steps=32, batch_size=32, eval_every_steps=64, num_iters=64, max_outer_iters=4
+        n_envs=2,
+        n_steps=32,
+        batch_size=32,
+        eval_every_steps=64,
+        num_iters=64,
+        max_outer_iters=4,
+        guided_fallback=False,
     )
     r = train_patch(ws, settings, seed=0, warm_start=None)
     assert not r.complete and r.coverage < 1.0
