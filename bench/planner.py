@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 from proto.voxeliser import VoxeliseRequest
 from services.planner.buildability import CertifyOutcome, Stance
 from services.planner.executors import LocalExecutor
-from services.planner.learn import TrainSettings
+from services.planner.learn import TrainSettings, train_patch
 from services.planner.patches import decompose
 from services.planner.plan import PlanOutcome, PlanSettings, plan_target
 from services.planner.search import search_plan
@@ -169,6 +169,13 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, nargs="*", default=[0, 1, 2])
     parser.add_argument("--workers", type=int, default=2, help="patch processes")
     parser.add_argument("--json", type=Path, default=None, help="also write every row here")
+    parser.add_argument(
+        "--patch-time-limit",
+        type=float,
+        default=None,
+        help="cap on one patch's training, s (default: none, as the thesis; a capped patch "
+        "hands over to the policy-guided search)",
+    )
     args = parser.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     cells = {n: cells_of(n) for n in args.structures}
@@ -183,7 +190,7 @@ def main() -> int:
                     settings = PlanSettings(
                         strategy=strategy,  # type: ignore[arg-type]
                         seed=seed or 0,
-                        train=TrainSettings(),
+                        train=TrainSettings(time_limit_s=args.patch_time_limit),
                     )
                     t0 = time.perf_counter()
                     out = plan_target(cells[name], settings, executor, oracle, judge=judge)
@@ -234,9 +241,31 @@ def main() -> int:
         f"mask cost per step over every search build: median {np.median(mask):.0f} us, "
         f"p90 {np.percentile(mask, 90):.0f} us, mean {np.mean(mask):.0f} us ({len(mask)} steps)"
     )
+    if args.strategy != "search":
+        throughput(args.seeds)
     if args.json is not None:
         args.json.write_text(json.dumps(rows, indent=1))
     return 0
+
+
+def throughput(seeds: Sequence[int], steps: int = 8192) -> None:
+    """Env steps per second inside PPO's learn (evaluations excluded), Table B.1's settings,
+    one torch thread, on the field notes' 10x10x5 box, with the suite's patch workers idle."""
+    req = np.zeros((16, 16, 16), dtype=bool)
+    req[2:12, 3:13, 0:5] = True
+    ws = workspace(req)
+    rates = []
+    for seed in seeds:
+        settings = TrainSettings(
+            max_total_steps=steps, guided_fallback=False, eval_every_steps=steps
+        )
+        result = train_patch(ws, settings, seed)
+        rates.append(result.steps_per_s)
+    print(
+        f"training throughput, 10x10x5 box ({len(ws.table)} placements), {steps} steps per seed: "
+        + ", ".join(f"{r:.0f}" for r in rates)
+        + f" env steps/s (median {statistics.median(rates):.0f})"
+    )
 
 
 if __name__ == "__main__":
