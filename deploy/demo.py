@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import html
 import json
+import shutil
 import sys
 import time
 import urllib.request
@@ -301,8 +302,13 @@ def plan_stage(client: Client, out: Path) -> dict[str, Any]:
 def run_demo(out: Path, progress: bool = True) -> dict[str, Any]:
     """Run the demo and write ``out/report.html``; returns the summary it also saves as JSON."""
     out.mkdir(parents=True, exist_ok=True)
+    data = out / "data"  # the demo's own job stores and model registry, fresh every run
+    shutil.rmtree(data, ignore_errors=True)
     site = Site(
-        name="demo", listen=(f"tcp/127.0.0.1:{free_loopback_port()}",), log_dir=out / "logs"
+        name="demo",
+        listen=(f"tcp/127.0.0.1:{free_loopback_port()}",),
+        log_dir=out / "logs",
+        data_dir=data,
     )
     bar = tqdm(total=6, desc="demo", unit="stage", file=sys.stderr, disable=not progress)
     t_start = time.perf_counter()
@@ -443,6 +449,7 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
             "legal / step (median, p90)",
             "plan s",
             "certify s",
+            "patch sequences from",
         ],
         [
             [
@@ -458,6 +465,7 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
                 f"{r['legal_median']:g}, {r['legal_p90']:g}",
                 f"{r['plan_s']:.1f}",
                 f"{r['certify_s']:.1f}",
+                ", ".join(sorted({p["stop"] for p in r["per_patch"]})),
             ]
             for r in summary["plans"]
         ],
@@ -495,7 +503,10 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
         "policy (rl, Table B.1, warm-started from the cantilever) or the depth-first search on "
         "the same placement table and mask; the buildability checker then replays it and the "
         "stability service certifies every prefix with the robot standing where it places. "
-        "Orange: the newest block of each stage.</p>"
+        "Orange: the newest block of each stage. Where a patch's sequence came from: "
+        "<i>complete</i>, the trained policy's own deterministic rollout (or the search's "
+        "complete build); <i>guided</i>, a search the policy ordered after training stopped "
+        "short; <i>search</i>, the search's own order.</p>"
         f"{plans}{plan_figures}"
     )
 
