@@ -3,7 +3,9 @@
 State: the build state of one W^3 workspace (``BuildState``). Action: a row of the workspace's
 placement table (``Discrete(n_placements)``), legal only where ``action_masks()`` is True (the
 six predicates of B.4). Observation: seven channels over the workspace (B.2), float32
-``(7, W, W, W)`` indexed ``[channel, x, y, z]``:
+``(W, W, W, 7)`` indexed ``[x, y, z, channel]`` (channels last: the extractor's permute to
+``[channel, x, y, z]`` is then already the channels-last 3-D layout its convolutions run
+fastest in, with no copy):
 
 0. current occupancy;
 1. target occupancy (the required cells);
@@ -110,7 +112,7 @@ class AssemblyEnv(gym.Env[NDArray[np.float32], np.int64]):
         W = ws.size
         self.n_required = max(ws.n_required, 1)
         self.max_steps = max_steps or horizon(ws.n_required)
-        self.observation_space = gym.spaces.Box(0.0, 1.0, (N_CHANNELS, W, W, W), np.float32)
+        self.observation_space = gym.spaces.Box(0.0, 1.0, (W, W, W, N_CHANNELS), np.float32)
         self.action_space: MaskedDiscrete = MaskedDiscrete(max(len(ws.table), 1))
         self._stagger_scale = min(1.0, REFERENCE_VOXELS / self.n_required)
         self._role = [STAGGER_ROLE[ws.table.block_name(i)] for i in range(len(ws.table))]
@@ -203,13 +205,14 @@ class AssemblyEnv(gym.Env[NDArray[np.float32], np.int64]):
 
 
 def observe(state: BuildState) -> NDArray[np.float32]:
-    """The seven channels of B.2 for a build state (module docstring), float32 (7, W, W, W)."""
+    """The seven channels of B.2 for a build state (module docstring), float32 (W, W, W, 7)."""
     ws = state.ws
     W = ws.size
     occ = state.occupancy()
     req = ws.required
     required_layer = req.sum(axis=(0, 1)).astype(np.float64)
-    obs = np.zeros((N_CHANNELS, W, W, W), dtype=np.float32)
+    channels = np.zeros((N_CHANNELS, W, W, W), dtype=np.float32)
+    obs = channels  # filled channel by channel, stored channels last below
     obs[0] = occ
     obs[1] = req
     obs[2] = ((state.top.reshape(W, W) + 1) / W)[:, :, None]
@@ -223,4 +226,5 @@ def observe(state: BuildState) -> NDArray[np.float32]:
     open_layers = np.flatnonzero(state.layer_left)
     if len(open_layers):
         obs[6, :, :, int(open_layers[0])] = 1.0
-    return obs
+    out: NDArray[np.float32] = np.ascontiguousarray(np.moveaxis(channels, 0, -1))
+    return out

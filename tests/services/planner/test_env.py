@@ -38,11 +38,11 @@ def test_illegal_action_is_rejected_loudly() -> None:
 def test_observation_channels() -> None:
     env = AssemblyEnv(_box_ws())
     obs, _ = env.reset(seed=0)
-    assert obs.shape == (7, W, W, W) and obs.dtype == np.float32
-    assert obs[1].sum() == 32  # target
-    assert obs[0].sum() == 0  # nothing filled
-    assert obs[6, :, :, 0].all() and obs[6, :, :, 1:].sum() == 0  # active layer 0
-    assert obs[4, :, :, 0].all()  # the floor under layer 0
+    assert obs.shape == (W, W, W, 7) and obs.dtype == np.float32
+    assert obs[..., 1].sum() == 32  # target
+    assert obs[..., 0].sum() == 0  # nothing filled
+    assert obs[:, :, 0, 6].all() and obs[:, :, 1:, 6].sum() == 0  # active layer 0
+    assert obs[:, :, 0, 4].all()  # the floor under layer 0
 
 
 def test_rewards_of_a_complete_build_sum_as_table_b2_says() -> None:

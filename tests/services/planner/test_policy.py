@@ -26,7 +26,7 @@ def small_box() -> Workspace:
 def test_extractor_output_shape_and_gradients_reach_every_parameter() -> None:
     env = AssemblyEnv(small_box())
     extractor = LayerAttentionExtractor(env.observation_space)
-    obs = torch.rand(3, N_CHANNELS, W, W, W)
+    obs = torch.rand(3, W, W, W, N_CHANNELS)
     features = extractor(obs)
     assert features.shape == (3, FEATURES_DIM)
     features.pow(2).sum().backward()
@@ -41,13 +41,13 @@ def test_attention_branch_sees_layer_order() -> None:
     env = AssemblyEnv(small_box())
     torch.manual_seed(0)
     extractor = LayerAttentionExtractor(env.observation_space).eval()
-    low = torch.zeros(1, N_CHANNELS, W, W, W)
-    high = torch.zeros(1, N_CHANNELS, W, W, W)
-    low[0, 0, :, :, 0] = 1.0
-    high[0, 0, :, :, 8] = 1.0
+    low = torch.zeros(1, W, W, W, N_CHANNELS)
+    high = torch.zeros(1, W, W, W, N_CHANNELS)
+    low[0, :, :, 0, 0] = 1.0
+    high[0, :, :, 8, 0] = 1.0
     with torch.no_grad():
-        layers_low = low.mean(dim=(2, 3)).transpose(1, 2)
-        layers_high = high.mean(dim=(2, 3)).transpose(1, 2)
+        layers_low = low.mean(dim=(1, 2))
+        layers_high = high.mean(dim=(1, 2))
     assert layers_low.shape == (1, W, N_CHANNELS)
     assert not torch.equal(layers_low, layers_high)
     with torch.no_grad():
@@ -69,7 +69,7 @@ def test_policy_kwargs_build_the_table_b1_heads() -> None:
 
 
 def test_assembly_env_passes_sb3_check_env() -> None:
-    """Every check passes and every warning fails, except the one on the (7, W, W, W) shape:
+    """Every check passes and every warning fails, except the one on the (W, W, W, 7) shape:
     SB3 recommends flattening it or "a custom policy", which ``LayerAttentionExtractor`` is."""
     with warnings.catch_warnings():
         warnings.simplefilter("error")
