@@ -30,6 +30,7 @@ from typing import Final, Protocol, cast
 
 from proto.errors import ServiceError
 from proto.messages import ErrorReply, JobState, JobStatus
+from proto.sqlite import open_store
 
 STORE_FILE_NAME: Final[str] = "jobs.sqlite"
 """``<data_dir>/<service>/jobs.sqlite``: one store per service."""
@@ -40,8 +41,6 @@ STORE_SCHEMA_VERSION: Final[int] = 1
 JOB_HASH_HEX: Final[int] = 16
 """Hex digits of the request's SHA-256 kept in a job id (64 bits: no collisions in practice)."""
 
-BUSY_TIMEOUT_S: Final[float] = 5.0
-"""How long a write waits for SQLite's file lock before failing."""
 
 PROGRESS_MIN_INTERVAL_S: Final[float] = 0.2
 """A progress sink forwards at most one update per this interval (a few per second), plus every
@@ -167,13 +166,10 @@ class JobStore:
         self.service = service
         self._clock = clock
         self._lock = threading.Lock()
-        path.parent.mkdir(parents=True, exist_ok=True)
-        self._db = sqlite3.connect(
-            path, timeout=BUSY_TIMEOUT_S, isolation_level=None, check_same_thread=False
-        )
+        self._db = open_store(path, _SCHEMA, STORE_SCHEMA_VERSION, "store", JobStoreError)
         self._closed = False
         try:
-            self._open()
+            self.interrupt_unfinished()
         except BaseException:
             self._db.close()
             raise
@@ -181,18 +177,6 @@ class JobStore:
     @classmethod
     def for_service(cls, data_dir: Path, service: str) -> JobStore:
         return cls(store_path(data_dir, service), service)
-
-    def _open(self) -> None:
-        mode = self._db.execute("PRAGMA journal_mode=WAL").fetchone()[0]
-        if str(mode).lower() != "wal":
-            raise JobStoreError(f"{self.path}: SQLite refused WAL mode (got {mode!r})")
-        self._db.execute("PRAGMA synchronous=NORMAL")
-        version = int(self._db.execute("PRAGMA user_version").fetchone()[0])
-        if version not in (0, STORE_SCHEMA_VERSION):
-            raise JobStoreError(f"{self.path}: store schema {version}, not {STORE_SCHEMA_VERSION}")
-        self._db.executescript(_SCHEMA)
-        self._db.execute(f"PRAGMA user_version={STORE_SCHEMA_VERSION}")
-        self.interrupt_unfinished()
 
     @property
     def journal_mode(self) -> str:

@@ -18,13 +18,14 @@ import hashlib
 import json
 import os
 import re
-import sqlite3
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
+
+from proto.sqlite import open_store
 
 SERVICE_DIR: Final[str] = "planner"
 """The planner's folder under a site's data folder."""
@@ -38,8 +39,6 @@ MODELS_DIR: Final[str] = "models"
 SCHEMA_VERSION: Final[int] = 1
 """``PRAGMA user_version`` this code writes; another version is refused."""
 
-BUSY_TIMEOUT_S: Final[float] = 5.0
-"""How long a write waits for SQLite's file lock."""
 
 ENTRY_HASH_HEX: Final[int] = 16
 """Hex digits of the (structure, recipe, seed) SHA-256 kept in an entry id."""
@@ -107,26 +106,7 @@ class ModelRegistry:
         self.models_dir = self.root / MODELS_DIR
         self._clock = clock
         self._lock = threading.Lock()
-        self.root.mkdir(parents=True, exist_ok=True)
-        self._db = sqlite3.connect(
-            self.path, timeout=BUSY_TIMEOUT_S, isolation_level=None, check_same_thread=False
-        )
-        try:
-            self._open()
-        except BaseException:
-            self._db.close()
-            raise
-
-    def _open(self) -> None:
-        mode = self._db.execute("PRAGMA journal_mode=WAL").fetchone()[0]
-        if str(mode).lower() != "wal":
-            raise RegistryError(f"{self.path}: SQLite refused WAL mode (got {mode!r})")
-        self._db.execute("PRAGMA synchronous=NORMAL")
-        version = int(self._db.execute("PRAGMA user_version").fetchone()[0])
-        if version not in (0, SCHEMA_VERSION):
-            raise RegistryError(f"{self.path}: registry schema {version}, not {SCHEMA_VERSION}")
-        self._db.executescript(_SCHEMA)
-        self._db.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
+        self._db = open_store(self.path, _SCHEMA, SCHEMA_VERSION, "registry", RegistryError)
 
     @property
     def journal_mode(self) -> str:
