@@ -133,9 +133,7 @@ def row(name: str, strategy: str, seed: int | None, out: PlanOutcome, wall_s: fl
         "coverage": out.coverage,
         "buildable": bool(report is not None and report.buildable and out.coverage >= 1.0),
         "cause": None if report is None else report.cause,
-        "unstable_voxels": out.unstable_voxels
-        if report is not None and report.cause == "unstable"
-        else 0,
+        "unstable_voxels": out.unstable_voxels,
         "blocks": len(out.steps),
         "stagger_fraction": out.stagger_fraction,
         "patch_steps": [p.env_steps for p in unique],

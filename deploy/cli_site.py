@@ -15,7 +15,7 @@ from tqdm import tqdm
 from deploy.cli_common import CliError, add_command, add_common, emit, site_client
 from deploy.site import Site
 from proto import codec
-from proto.bus import DEFAULT_ROUTER_ENDPOINT
+from proto.bus import DEFAULT_DATA_DIR, DEFAULT_ROUTER_ENDPOINT
 from proto.client import connect
 from proto.errors import LatticeTwinError
 from proto.messages import Empty
@@ -33,6 +33,8 @@ def cmd_up(args: argparse.Namespace) -> None:
             args.site,
             "--listen",
             args.listen,
+            "--data-dir",
+            str(args.data_dir.resolve()),
         ]
         if args.logs:
             argv += ["--logs", str(args.logs)]
@@ -48,7 +50,7 @@ def cmd_up(args: argparse.Namespace) -> None:
         result = {"pid": proc.pid, "status": codec.to_jsonable(status)}
         emit(args, result, f"site {args.site} up on {args.listen} (pid {proc.pid})")
         return
-    site = Site(name=args.site, listen=(args.listen,), log_dir=args.logs)
+    site = Site(name=args.site, listen=(args.listen,), log_dir=args.logs, data_dir=args.data_dir)
     bar = tqdm(total=len(site.expected), desc="starting services", unit="svc", file=sys.stderr)
     try:
         site.start(on_ready=lambda _s: _tick(bar))
@@ -112,6 +114,12 @@ def add_commands(subs: Any) -> None:
     p.add_argument("--json", action="store_true", help="print the site's status as JSON")
     p.add_argument("--listen", default=DEFAULT_ROUTER_ENDPOINT, help="router endpoint to listen on")
     p.add_argument("--logs", type=Path, default=None, help="write service logs to this folder")
+    p.add_argument(
+        "--data-dir",
+        type=Path,
+        default=DEFAULT_DATA_DIR,
+        help=f"the site's data folder: job stores, model registry (default: {DEFAULT_DATA_DIR})",
+    )
     p.add_argument("--detach", action="store_true", help="return once the site is up")
 
     p = add_command(subs, "down", "stop a running site", "latticetwin down", cmd_down)

@@ -156,39 +156,10 @@ def _geometry_failure(
 def robot_stances(
     cells_per_step: Sequence[NDArray[np.int64]], setup: RobotSetup
 ) -> list[list[Stance]]:
-    """The robots standing after each placement under ``setup`` (one list per step).
-
-    nearest_top: for a block above the first layer, the 2x2 window of top cells of the prefix
-    before it (all four at one height, none under the block's columns) whose centre is nearest
-    the block in plan, within ``reach_cells``; the feet are its two 2x1 halves along x."""
-    if setup.mode == "none" or not cells_per_step:
-        return [[] for _ in cells_per_step]
-    every = np.concatenate(cells_per_step)
-    nx, ny = (int(v) + 1 for v in every[:, :2].max(axis=0))
-    top = np.full((nx, ny), -1, dtype=np.int64)
-    filled = np.zeros((nx, ny), dtype=np.int64)
-    out: list[list[Stance]] = []
-    for cells in cells_per_step:
-        stances: list[Stance] = []
-        if int(cells[:, 2].min()) > 0:
-            grounded = filled == top + 1 if setup.mode == "grounded_top" else None
-            stance = _nearest_window(top, cells, setup, grounded)
-            if stance is not None:
-                stances.append(stance)
-        np.maximum.at(top, (cells[:, 0], cells[:, 1]), cells[:, 2])
-        np.add.at(filled, (cells[:, 0], cells[:, 1]), 1)
-        out.append(stances)
-    return out
-
-
-def _nearest_window(
-    top: NDArray[np.int64],
-    cells: NDArray[np.int64],
-    setup: RobotSetup,
-    grounded: NDArray[np.bool_] | None = None,
-) -> Stance | None:
-    ranked = _ranked_windows(top, cells, setup, grounded, 1)
-    return ranked[0] if ranked else None
+    """The robot standing after each placement under ``setup`` (one list per step): the best
+    ranked of ``stance_candidates``, a level 2x2 window of top cells of the prefix before the
+    block (none under its columns) within ``reach_cells``; its feet are the two 2x1 halves."""
+    return [ranked[:1] for ranked in stance_candidates(cells_per_step, setup, 1)]
 
 
 def _ranked_windows(

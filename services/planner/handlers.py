@@ -55,13 +55,6 @@ PRETRAIN_STRUCTURE = "pretrain-cantilever"
 from the cantilever checkpoint)."""
 
 
-def _unstable_voxels(outcome: PlanOutcome) -> int:
-    report = outcome.report
-    if report is None or report.cause != "unstable":
-        return 0
-    return outcome.unstable_voxels
-
-
 def _percentile(values: list[int], q: float) -> float:
     return float(np.percentile(values, q)) if values else 0.0
 
@@ -152,7 +145,7 @@ def plan_reply(request: PlanRequest, outcome: PlanOutcome, models: list[str]) ->
         structure=Structure(name=request.name, grid=request.target, blocks=blocks),
         strategy=request.strategy,
         coverage=outcome.coverage,
-        unstable_voxels=_unstable_voxels(outcome),
+        unstable_voxels=outcome.unstable_voxels,
         buildable=buildable,
         first_failing_step=None if report is None else report.first_failing_step,
         cause=cause,

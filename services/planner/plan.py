@@ -88,6 +88,8 @@ class PlanOutcome:
     voxels_required: int
     voxels_used: int
     unstable_voxels: int
+    """Voxels of the blocks that fail in the first prefix that does not stand (0 when every
+    prefix stands or the first failure is geometric)."""
     plan_s: float
     certify_s: float
 
@@ -185,7 +187,7 @@ def plan_target(
         ids = [f"{k}:{s.block_name}" for k, s in enumerate(steps)]
         report = check_buildability([s.cells for s in steps], oracle, settings.robots, ids, judge)
         certify_s += time.perf_counter() - t1
-        failing = set(report.failing_block_ids)
+        failing = set(report.failing_block_ids) if report.cause == "unstable" else set()
         unstable = sum(len(s.cells) for k, s in enumerate(steps) if ids[k] in failing)
         if report.buildable or report.cause != "unstable" or round_ == settings.repair_rounds:
             break

@@ -164,17 +164,11 @@ def preference(ws: Workspace) -> NDArray[np.int64]:
 
 
 def constrained_order(
-    state: BuildState, legal: NDArray[np.bool_], score: NDArray[np.floating] | NDArray[np.int64]
-) -> list[int]:
-    """Every legal placement: those covering the most constrained open cell first, each group
-    by ``score`` (per table row, higher first), so the search stays complete while it tries
-    the forced moves early."""
-    return _options(state, legal, score)
-
-
-def _options(
     state: BuildState, legal: NDArray[np.bool_], rank: NDArray[np.floating] | NDArray[np.int64]
 ) -> list[int]:
+    """Every legal placement: those covering the most constrained open cell first, each group
+    by ``rank`` (per table row, higher first), so the search stays complete while it tries
+    the forced moves early."""
     idx = np.flatnonzero(legal)
     if not len(idx):
         return []
@@ -196,7 +190,7 @@ def _options(
 
 
 Order = Callable[[BuildState, NDArray[np.bool_]], list[int]]
-"""Which legal placements a node tries, best first (default: ``_options``)."""
+"""Which legal placements a node tries, best first (default: ``constrained_order``)."""
 
 
 def search_plan(
@@ -218,7 +212,7 @@ def search_plan(
     legal = state.legal()
 
     def choices(st: BuildState, lg: NDArray[np.bool_]) -> list[int]:
-        return order(st, lg) if order is not None else _options(st, lg, rank)
+        return order(st, lg) if order is not None else constrained_order(st, lg, rank)
 
     stack: list[tuple[list[int], int]] = [(choices(state, legal), 0)]
     counts: list[int] = [int(legal.sum())]

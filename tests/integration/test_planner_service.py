@@ -26,7 +26,13 @@ def site(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Site]:
     logs = tmp_path_factory.mktemp("logs")
     listen = (f"tcp/127.0.0.1:{free_port()}",)
     services = ["voxeliser", "planner", "stability", "evolver"]
-    with Site(name=SITE, listen=listen, services=services, log_dir=logs) as running:
+    with Site(
+        name=SITE,
+        listen=listen,
+        services=services,
+        log_dir=logs,
+        data_dir=tmp_path_factory.mktemp("data"),
+    ) as running:
         yield running
 
 

@@ -34,7 +34,12 @@ SITE = "it"
 @pytest.fixture(scope="module")
 def site(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Site]:
     logs = tmp_path_factory.mktemp("logs")
-    with Site(name=SITE, listen=(f"tcp/127.0.0.1:{free_port()}",), log_dir=logs) as running:
+    with Site(
+        name=SITE,
+        listen=(f"tcp/127.0.0.1:{free_port()}",),
+        log_dir=logs,
+        data_dir=tmp_path_factory.mktemp("data"),
+    ) as running:
         yield running
     for log in logs.iterdir():
         for line in log.read_text().splitlines():
@@ -140,6 +145,8 @@ def test_up_detach_then_down_leaves_nothing_behind(tmp_path: Path) -> None:
         endpoint,
         "--logs",
         str(tmp_path),
+        "--data-dir",
+        str(tmp_path / "data"),
         "--json",
         timeout_s=120,
     )

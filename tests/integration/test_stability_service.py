@@ -38,7 +38,13 @@ SITE = "stab"
 def site(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Site]:
     logs = tmp_path_factory.mktemp("logs")
     listen = (f"tcp/127.0.0.1:{free_port()}",)
-    with Site(name=SITE, listen=listen, services=["stability"], log_dir=logs) as running:
+    with Site(
+        name=SITE,
+        listen=listen,
+        services=["stability"],
+        log_dir=logs,
+        data_dir=tmp_path_factory.mktemp("data"),
+    ) as running:
         yield running
 
 
