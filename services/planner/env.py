@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from typing import Any, Final
 
 import gymnasium as gym
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -208,23 +209,41 @@ def observe(state: BuildState) -> NDArray[np.float32]:
     """The seven channels of B.2 for a build state (module docstring), float32 (W, W, W, 7)."""
     ws = state.ws
     W = ws.size
-    occ = state.occupancy()
-    req = ws.required
-    required_layer = req.sum(axis=(0, 1)).astype(np.float64)
-    channels = np.zeros((N_CHANNELS, W, W, W), dtype=np.float32)
-    obs = channels  # filled channel by channel, stored channels last below
-    obs[0] = occ
-    obs[1] = req
-    obs[2] = ((state.top.reshape(W, W) + 1) / W)[:, :, None]
-    left = state.layer_left.astype(np.float64)
-    total = np.maximum(required_layer, 1.0)
-    completion = np.where(required_layer > 0, 1.0 - left / total, 1.0)
-    obs[3] = completion[None, None, :]
-    obs[4, :, :, 0] = ws.floor
-    obs[4, :, :, 1:] = occ[:, :, :-1]
-    obs[5] = (req & ~occ) * (left / total)[None, None, :]
-    open_layers = np.flatnonzero(state.layer_left)
-    if len(open_layers):
-        obs[6, :, :, int(open_layers[0])] = 1.0
-    out: NDArray[np.float32] = np.ascontiguousarray(np.moveaxis(channels, 0, -1))
-    return out
+    obs = np.empty((W, W, W, N_CHANNELS), dtype=np.float32)
+    _observe_kernel(
+        W, state.occ, ws.required.reshape(-1), ws.floor.reshape(-1), state.top,
+        state.layer_left, ws.required_per_layer, obs,
+    )  # fmt: skip
+    return obs
+
+
+@numba.njit(cache=True)
+def _observe_kernel(
+    W: int, occ: NDArray[np.bool_], req: NDArray[np.bool_], floor: NDArray[np.bool_],
+    top: NDArray[np.int64], layer_left: NDArray[np.int64], required_layer: NDArray[np.int64],
+    obs: NDArray[np.float32],
+) -> None:  # fmt: skip
+    """One pass over the workspace writing every channel ([x, y, z, channel])."""
+    completion = np.empty(W, dtype=np.float64)
+    remaining = np.empty(W, dtype=np.float64)
+    active = -1
+    for z in range(W):
+        total = max(required_layer[z], 1)
+        completion[z] = 1.0 - layer_left[z] / total if required_layer[z] > 0 else 1.0
+        remaining[z] = layer_left[z] / total
+        if active < 0 and layer_left[z] > 0:
+            active = z
+    for x in range(W):
+        for y in range(W):
+            col = x * W + y
+            height = (top[col] + 1) / W
+            for z in range(W):
+                c = col * W + z
+                o = obs[x, y, z]
+                o[0] = occ[c]
+                o[1] = req[c]
+                o[2] = height
+                o[3] = completion[z]
+                o[4] = floor[col] if z == 0 else occ[c - 1]
+                o[5] = remaining[z] if req[c] and not occ[c] else 0.0
+                o[6] = 1.0 if z == active else 0.0

@@ -186,6 +186,8 @@ def _tileable_rows(
         nodes += 1
         if nodes > budget:
             return True
+        if _stranded(rows, W, cx - 1, cx + rects[r, 0] + 1):
+            continue  # a cell next to it lost its last 2x2 window: try the next rectangle
         x = cx
         while x < W and rows[x] == 0:
             x += 1
@@ -196,6 +198,25 @@ def _tileable_rows(
             y += 1
         depth += 1
         depth_x[depth], depth_y[depth], depth_rect[depth] = x, y, -1
+
+
+@numba.njit(cache=True)
+def _stranded(rows: NDArray[np.int64], W: int, x_from: int, x_to: int) -> bool:
+    """Whether some cell of rows x_from..x_to-1 lies in no 2x2 window of ``rows``' cells (no
+    rectangle can cover it, so the region cannot be tiled)."""
+    for x in range(max(x_from, 0), min(x_to, W)):
+        if rows[x] == 0:
+            continue
+        cov = np.int64(0)
+        if x > 0:
+            w2 = rows[x - 1] & (rows[x - 1] >> 1) & rows[x] & (rows[x] >> 1)
+            cov |= w2 | (w2 << 1)
+        if x < W - 1:
+            w2 = rows[x] & (rows[x] >> 1) & rows[x + 1] & (rows[x + 1] >> 1)
+            cov |= w2 | (w2 << 1)
+        if rows[x] & ~cov:
+            return True
+    return False
 
 
 tileable = _tileable
@@ -491,7 +512,8 @@ def _reference_residual_ok(
 
 
 def _reference_tileable(region: set[tuple[int, int]]) -> bool:
-    """Exact cover of ``region`` by RECTANGLES, recursive, with the kernel's node budget."""
+    """Exact cover of ``region`` by RECTANGLES, recursive, with the kernel's node budget and its
+    prune: a rectangle that leaves some cell in no 2x2 window of the rest is not pursued."""
     nodes = 0
 
     class _Budget(Exception):
@@ -508,9 +530,18 @@ def _reference_tileable(region: set[tuple[int, int]]) -> bool:
                 nodes += 1
                 if nodes > TILE_CHECK_NODE_BUDGET:
                     raise _Budget
-                if cover(left - rect):
+                rest = left - rect
+                if not any(stranded(rest, c) for c in rest) and cover(rest):
                     return True
         return False
+
+    def stranded(cells: frozenset[tuple[int, int]], c: tuple[int, int]) -> bool:
+        x, y = c
+        return not any(
+            {(x0, y0), (x0 + 1, y0), (x0, y0 + 1), (x0 + 1, y0 + 1)} <= cells
+            for x0 in (x - 1, x)
+            for y0 in (y - 1, y)
+        )
 
     try:
         return cover(frozenset(region))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -42,6 +43,12 @@ class Workspace:
     @property
     def n_required(self) -> int:
         return int(self.required.sum())
+
+    @cached_property
+    def required_per_layer(self) -> NDArray[np.int64]:
+        """(W,) required cells in each layer z."""
+        counts: NDArray[np.int64] = self.required.sum(axis=(0, 1)).astype(np.int64)
+        return counts
 
 
 def workspace(

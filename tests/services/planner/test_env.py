@@ -45,6 +45,50 @@ def test_observation_channels() -> None:
     assert obs[:, :, 0, 4].all()  # the floor under layer 0
 
 
+def _channels_reference(state) -> np.ndarray:
+    """B.2's seven channels written out with numpy, channel by channel."""
+    ws = state.ws
+    occ = state.occupancy()
+    req = ws.required
+    per_layer = req.sum(axis=(0, 1)).astype(np.float64)
+    left = state.layer_left.astype(np.float64)
+    total = np.maximum(per_layer, 1.0)
+    ch = np.zeros((7, W, W, W), dtype=np.float32)
+    ch[0] = occ
+    ch[1] = req
+    ch[2] = ((state.top.reshape(W, W) + 1) / W)[:, :, None]
+    ch[3] = np.where(per_layer > 0, 1.0 - left / total, 1.0)[None, None, :]
+    ch[4, :, :, 0] = ws.floor
+    ch[4, :, :, 1:] = occ[:, :, :-1]
+    ch[5] = (req & ~occ) * (left / total)[None, None, :]
+    open_layers = np.flatnonzero(state.layer_left)
+    if len(open_layers):
+        ch[6, :, :, int(open_layers[0])] = 1.0
+    return np.moveaxis(ch, 0, -1)
+
+
+def test_observation_kernel_equals_the_numpy_reference_along_a_build() -> None:
+    req = np.zeros((W, W, W), dtype=bool)
+    req[1:7, 2:8, 0:3] = True
+    floor = np.ones((W, W), dtype=bool)
+    floor[0:3, :] = False
+    ws = workspace(req, floor=floor)
+    env = AssemblyEnv(ws)
+    rng = np.random.default_rng(1)
+    checked = 0
+    for episode in range(5):  # random legal play, compared at every state it reaches
+        obs, _ = env.reset(seed=episode)
+        done = False
+        while not done:
+            np.testing.assert_array_equal(obs, _channels_reference(env.state))
+            checked += 1
+            legal = np.flatnonzero(env.action_masks())
+            obs, _r, terminated, truncated, _i = env.step(int(rng.choice(legal)))
+            done = terminated or truncated
+        np.testing.assert_array_equal(obs, _channels_reference(env.state))
+    assert checked >= 20
+
+
 def test_rewards_of_a_complete_build_sum_as_table_b2_says() -> None:
     ws = _box_ws()
     rows = search_plan(ws).placements

@@ -188,11 +188,14 @@ def test_an_unfinished_policy_hands_over_to_the_guided_search() -> None:
 
 
 def test_outer_loop_gives_up_on_a_target_it_cannot_finish() -> None:
-    """A 12x12 slab with a 2x3 hole (138 cells a layer, not a multiple of 4; field notes,
-    Table D: proved infeasible): never complete, and the loop stops by patience or its cap."""
+    """A 4x4 first layer under an 18-cell second layer (4x5 less two corners on one side):
+    even and colour-balanced, with no one-cell slit, but no union of block courses covers it,
+    so every episode dead-ends once layer 0 is done; the loop stops by patience or its cap.
+    (The field notes' 12x12 slab with a 2x3 hole is buildable with Table D.2's 3x2 courses.)"""
     req = grid()
-    req[0:12, 0:12, 0:2] = True
-    req[5:7, 5:8, :] = False
+    req[0:4, 0:4, 0] = True
+    req[0:4, 0:5, 1] = True
+    req[0, 4, 1] = req[3, 4, 1] = False
     ws = workspace(req)
     settings = TrainSettings(
         n_envs=2,

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.planner.mask import legal_reference
+from services.planner.mask import RECTANGLES, _reference_tileable, legal_reference, tileable
 from services.planner.placements import WORKSPACE_CELLS as W
 from services.planner.placements import placement_table, ravel
 from services.planner.state import BuildState, workspace
@@ -107,6 +107,21 @@ def test_residual_guard_forbids_a_one_cell_slit() -> None:
     assert legal[_row(ws, "2x2", 0, (0, 0, 0))]
     s.guard = False
     assert s.legal()[_row(ws, "2x2", 0, (1, 0, 0))]
+
+
+def test_exact_tiling_rejects_a_balanced_slit_free_region() -> None:
+    """4x5 less two corners on one side: even, colour-balanced, every cell in a 2x2 window,
+    yet no union of course rectangles covers it; the full 4x5 is covered."""
+    full = np.ones((4, 5), dtype=bool)
+    notched = full.copy()
+    notched[0, 4] = notched[3, 4] = False
+    for region, expected in ((full, True), (notched, False)):
+        xs, ys = np.nonzero(region)
+        cells = (xs * W + ys).astype(np.int64)
+        assert tileable(cells, len(cells), W, RECTANGLES, 10**6) is expected
+        assert (
+            _reference_tileable({(int(x), int(y)) for x, y in zip(xs, ys, strict=True)}) is expected
+        )
 
 
 def test_place_and_undo_restore_the_state() -> None:
