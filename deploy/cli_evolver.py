@@ -6,13 +6,27 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from tqdm import tqdm
+
 from deploy.cli_common import add_command, add_common, emit, site_client
 from deploy.cli_stability import analyse_structure, save_verdict_picture
 from deploy.cli_voxel import voxelise_request
-from proto.evolver import SUPPORTS, SupportsRequest
+from deploy.pictures import contact_sheet
+from proto import codec
+from proto.catalog import placement_cells
+from proto.evolver import EVOLVE, SUPPORTS, EvolveReply, EvolveRequest, SupportsRequest
 from proto.lattice import SNAP_FIT_FRESH_N
+from proto.messages import Progress
 from proto.planner import PATTERN, PatternRequest
 from proto.voxeliser import VOXELISE
+
+ORIGINAL_RGB = np.array([70.0, 130.0, 200.0])
+"""The original target (blue, as Figure 3.17's voxelisation)."""
+OFFERED_RGB = np.array([240.0, 150.0, 40.0])
+"""Growth offered to the planner (orange, Figures 3.16-3.17)."""
+USED_RGB = np.array([40.0, 160.0, 150.0])
+"""Growth the build actually uses (teal)."""
 
 
 def cmd_supports(args: argparse.Namespace) -> None:
@@ -63,6 +77,113 @@ def cmd_supports(args: argparse.Namespace) -> None:
     emit(args, result, human)
 
 
+def evolve_summary(reply: EvolveReply) -> dict[str, Any]:
+    """The ``--json`` result of ``latticetwin evolve``."""
+    return {
+        "coverage": reply.coverage,
+        "buildable": reply.buildable,
+        "unstable_voxels": reply.unstable_voxels,
+        "outcome": reply.outcome,
+        "voxels_raw": reply.voxels_raw,
+        "voxels_grown": reply.voxels_grown,
+        "voxels_used": reply.voxels_used,
+        "scaffold_used": reply.scaffold_used,
+        "blocks": reply.blocks,
+        "violations": reply.violations,
+        "growth": [
+            {"rule": g.rule, "patch": g.patch_id, "added": len(g.added), "reason": g.reason}
+            for g in reply.growth
+        ],
+        "patches": [p.model_dump() for p in reply.patches],
+        "probes": [p.model_dump() for p in reply.probes],
+        "strategy": reply.plan.strategy,
+        "detect_grow_s": reply.detect_grow_s,
+        "probe_s": reply.probe_s,
+        "plan_s": reply.plan_s,
+        "total_s": reply.total_s,
+    }
+
+
+def save_evolve_picture(reply: EvolveReply, path: Path) -> Path:
+    """Original, offered growth and built structure side by side (Figures 3.16-3.17)."""
+    original = np.asarray(reply.structure.grid.cells, dtype=np.int64).reshape(-1, 3)
+    scaffold = np.asarray(reply.scaffold, dtype=np.int64).reshape(-1, 3)
+    built = [
+        placement_cells(b.block, b.yaw_quarter_turns, b.anchor) for b in reply.structure.blocks
+    ]
+    built_cells = np.concatenate(built) if built else np.zeros((0, 3), dtype=np.int64)
+    offered = np.concatenate([original, scaffold])
+    colours = np.concatenate(
+        [np.tile(ORIGINAL_RGB, (len(original), 1)), np.tile(OFFERED_RGB, (len(scaffold), 1))]
+    )
+    in_original = {tuple(c) for c in original.tolist()}
+    built_colours = np.array(
+        [ORIGINAL_RGB if tuple(c) in in_original else USED_RGB for c in built_cells.tolist()]
+    ).reshape(-1, 3)
+    items: list[tuple[Any, str, Any]] = [
+        (
+            original,
+            f"original: {reply.voxels_raw} voxels",
+            np.tile(ORIGINAL_RGB, (len(original), 1)),
+        ),
+        (offered, f"offered: +{len(scaffold)} (orange)", colours),
+        (
+            built_cells,
+            f"built: {100 * reply.coverage:.0f} % covered, +{reply.scaffold_used} used (teal)",
+            built_colours,
+        ),
+    ]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    contact_sheet(items, columns=3).save(path, format="PNG", optimize=True)
+    return path
+
+
+def cmd_evolve(args: argparse.Namespace) -> None:
+    stem = Path(args.target).stem
+    bar = tqdm(total=100, desc=f"evolve {stem} ({args.strategy})", unit="%", disable=args.json)
+
+    def on_progress(p: Progress) -> None:
+        bar.set_postfix_str(f"{p.stage}: {p.message}"[:60])
+        bar.n = round(100 * p.fraction_done)
+        bar.refresh()
+
+    with site_client(args) as client:
+        voxels = client.call(VOXELISE, voxelise_request(args.target, None, None, None))
+        request = EvolveRequest(
+            target=voxels.grid,
+            name=stem,
+            strategy=args.strategy,
+            seed=args.seed,
+            max_env_steps=args.max_env_steps,
+            t_snap_n=args.snap,
+            warm_start=not args.no_warm_start,
+        )
+        try:
+            reply = client.run_job(
+                EVOLVE, request, timeout_s=args.job_timeout, on_progress=on_progress
+            )
+        finally:
+            bar.close()
+    result = evolve_summary(reply)
+    rules = ", ".join(reply.violations) or "none"
+    human = (
+        f"{stem}: {reply.outcome}; voxels {reply.voxels_raw} raw -> {reply.voxels_grown} grown "
+        f"-> {reply.voxels_used} used; coverage of the original {100 * reply.coverage:.1f} %, "
+        f"{reply.blocks} blocks ({reply.plan.strategy}), {reply.unstable_voxels} unstable voxels\n"
+        f"  violations: {rules}; {len(reply.growth)} growth steps, {len(reply.probes)} probes; "
+        f"detect+grow {reply.detect_grow_s:.2f} s, probes {reply.probe_s:.1f} s, "
+        f"plan {reply.plan_s:.1f} s, total {reply.total_s:.1f} s"
+    )
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        sequence = args.out / f"{stem}.evolved.plan.json"
+        sequence.write_text(codec.encode(reply.structure, codec.JSON).decode())
+        picture = save_evolve_picture(reply, args.out / f"{stem}.evolve.png")
+        result["files"] = {"sequence": str(sequence), "picture": str(picture)}
+        human += f"\n  wrote {sequence}\n  wrote {picture}"
+    emit(args, result, human)
+
+
 def add_commands(subs: Any) -> None:
     p = add_command(
         subs,
@@ -82,3 +203,29 @@ def add_commands(subs: Any) -> None:
     )
     p.add_argument("--snap", type=float, default=SNAP_FIT_FRESH_N, help="T_snap, N")
     p.add_argument("--out", type=Path, default=None, help="write before/after verdict pictures")
+
+    p = add_command(
+        subs,
+        "evolve",
+        "detect, probe, grow and build: an unbuildable target grown into a buildable superset "
+        "and built, coverage graded on the original (§3.4)",
+        "latticetwin evolve gen-cantilever-3 --out out/",
+        cmd_evolve,
+    )
+    add_common(p)
+    p.add_argument(
+        "target", help="a mesh file, a benchmark structure or a gen-* shape (structures list)"
+    )
+    p.add_argument("--strategy", choices=["rl", "search"], default="rl")
+    p.add_argument("--seed", type=int, default=0, help="the learner's seed (rl)")
+    p.add_argument(
+        "--max-env-steps", type=int, default=None, help="cap on one patch's training steps (rl)"
+    )
+    p.add_argument("--snap", type=float, default=SNAP_FIT_FRESH_N, help="T_snap, N")
+    p.add_argument(
+        "--no-warm-start", action="store_true", help="train from scratch, not the cantilever"
+    )
+    p.add_argument(
+        "--job-timeout", type=float, default=3600.0, help="how long to wait for the job, s"
+    )
+    p.add_argument("--out", type=Path, default=None, help="write the sequence and the pictures")

@@ -136,8 +136,18 @@ def cmd_voxelise(args: argparse.Namespace) -> None:
 def cmd_structures_list(args: argparse.Namespace) -> None:
     with site_client(args) as client:
         listing = client.call(STRUCTURES, Empty())
-    lines = [f"{s.name:<16} {s.voxels_table:>6}  {s.description}" for s in listing.structures]
-    emit(args, codec.to_jsonable(listing), "\n".join(["name              voxels  shape", *lines]))
+    lines: list[str] = []
+    for collection, title in (
+        ("table-d3", "benchmark structures (Table D.3)"),
+        ("generalisation", "generalisation shapes (§6.3, for evolve)"),
+    ):
+        lines += [f"{title}:", "  name                  voxels  shape"]
+        lines += [
+            f"  {s.name:<21} {s.voxels_table:>6}  {s.description}"
+            for s in listing.structures
+            if s.collection == collection
+        ]
+    emit(args, codec.to_jsonable(listing), "\n".join(lines))
 
 
 def cmd_structures_export(args: argparse.Namespace) -> None:

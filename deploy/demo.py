@@ -11,7 +11,9 @@ Each stage is a client of the bus and adds one section to ``report.html``:
    layout analysed by the stability service; then supports (§3.2.1) under the greedy layout;
 4. sequences (§3.3): the hardware cantilever of §5.3.3 and the default structure planned as
    jobs by the masked MaskablePPO policy and by the search on the same mask, every prefix
-   certified by the stability service with the robot's weight where it stands to place.
+   certified by the stability service with the robot's weight where it stands to place;
+5. target evolution (§3.4): a one-course cantilever and a portal with a short leg detected,
+   probed, grown and built by the ``evolve`` job, coverage graded on the original.
 
 Later stages join here as they land, so the demo always shows the whole system as it is.
 """
@@ -31,13 +33,14 @@ from typing import Any, Final
 from prometheus_client.parser import text_string_to_metric_families
 from tqdm import tqdm
 
+from deploy.cli_evolver import evolve_summary, save_evolve_picture
 from deploy.cli_planner import plan_summary, save_plan_picture
 from deploy.cli_stability import analyse_structure, unstable_voxels, verdict_cells
 from deploy.cli_voxel import voxelise_summary, write_voxel_outputs
 from deploy.pictures import contact_sheet
 from deploy.site import Site, free_loopback_port
 from proto.client import Client, connect
-from proto.evolver import SUPPORTS, SupportsRequest
+from proto.evolver import EVOLVE, SUPPORTS, EvolveRequest, SupportsRequest
 from proto.lattice import SNAP_FIT_FRESH_N
 from proto.messages import Empty
 from proto.planner import PATTERN, PLAN, PatternRequest, PlanRequest
@@ -120,7 +123,7 @@ def voxelise_stage(client: Client, out: Path) -> dict[str, Any]:
                 "picture": Path(files["picture"]).name,
             }
         )
-    listing = client.call(STRUCTURES, Empty()).structures
+    listing = [s for s in client.call(STRUCTURES, Empty()).structures if s.collection == "table-d3"]
     suite = [(s, client.call(VOXELISE, VoxeliseRequest(structure=s.name))) for s in listing]
     contact_sheet(
         [(r.grid.cells, f"{s.name}: {r.n_cells} (table {s.voxels_table})") for s, r in suite]
@@ -296,6 +299,36 @@ def plan_stage(client: Client, out: Path) -> dict[str, Any]:
     return {"plans": rows}
 
 
+# -- stage 5: target evolution -------------------------------------------------------------
+
+EVOLVE_STRUCTURES: Final[tuple[str, ...]] = ("gen-cantilever-3", "gen-portal-short-leg")
+"""Unbuildable targets the demo grows and builds (§3.4, Figure 3.16): a one-course cantilever
+deck and a portal whose leg stops short of the ground."""
+
+
+def evolve_stage(client: Client, out: Path) -> dict[str, Any]:
+    """Each evolve structure detected, probed, grown and built (rl, warm-started) as a job."""
+    rows: list[dict[str, Any]] = []
+    for name in EVOLVE_STRUCTURES:
+        voxels = client.call(VOXELISE, VoxeliseRequest(structure=name))
+        t0 = time.perf_counter()
+        reply = client.run_job(
+            EVOLVE,
+            EvolveRequest(target=voxels.grid, name=name, strategy="rl"),
+            timeout_s=PLAN_JOB_TIMEOUT_S,
+        )
+        picture = save_evolve_picture(reply, out / f"evolve-{name}.png")
+        rows.append(
+            {
+                "name": name,
+                **evolve_summary(reply),
+                "wall_s": time.perf_counter() - t0,
+                "picture": picture.name,
+            }
+        )
+    return {"evolutions": rows}
+
+
 # -- the run ------------------------------------------------------------------------------
 
 
@@ -310,7 +343,7 @@ def run_demo(out: Path, progress: bool = True) -> dict[str, Any]:
         log_dir=out / "logs",
         data_dir=data,
     )
-    bar = tqdm(total=6, desc="demo", unit="stage", file=sys.stderr, disable=not progress)
+    bar = tqdm(total=7, desc="demo", unit="stage", file=sys.stderr, disable=not progress)
     t_start = time.perf_counter()
     bar.set_postfix_str("starting the site")
     summary: dict[str, Any] = {"site": site.name, "report": str(out / "report.html")}
@@ -328,6 +361,9 @@ def run_demo(out: Path, progress: bool = True) -> dict[str, Any]:
             bar.update(1)
             bar.set_postfix_str("sequences")
             summary.update(plan_stage(client, out))
+            bar.update(1)
+            bar.set_postfix_str("evolution")
+            summary.update(evolve_stage(client, out))
             bar.update(1)
             requests = 0.0
             for service in ("voxeliser", "stability", "planner", "evolver"):
@@ -475,6 +511,40 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
         f"{html.escape(r['name'])}, {html.escape(r['strategy'])}</figcaption></figure>"
         for r in summary["plans"]
     )
+    evolutions = _table(
+        [
+            "structure",
+            "outcome",
+            "violations",
+            "voxels raw / grown / used",
+            "coverage of the original",
+            "unstable voxels",
+            "blocks",
+            "detect+grow s",
+            "probes s",
+            "plan s",
+        ],
+        [
+            [
+                r["name"],
+                r["outcome"],
+                ", ".join(r["violations"]) or "none",
+                f"{r['voxels_raw']} / {r['voxels_grown']} / {r['voxels_used']}",
+                f"{r['coverage']:.1%}",
+                r["unstable_voxels"],
+                r["blocks"],
+                f"{r['detect_grow_s']:.2f}",
+                f"{r['probe_s']:.1f}",
+                f"{r['plan_s']:.1f}",
+            ]
+            for r in summary["evolutions"]
+        ],
+    )
+    evolve_figures = "".join(
+        f"<figure><img src='{html.escape(r['picture'])}' width='960'><figcaption>"
+        f"{html.escape(r['name'])}</figcaption></figure>"
+        for r in summary["evolutions"]
+    )
     path.write_text(
         "<!doctype html><meta charset='utf-8'><title>LatticeTwin demo</title>"
         "<style>body{font-family:sans-serif;max-width:1000px;margin:2em auto}"
@@ -508,6 +578,12 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
         "complete build); <i>guided</i>, a search the policy ordered after training stopped "
         "short; <i>search</i>, the search's own order.</p>"
         f"{plans}{plan_figures}"
+        "<h2>Target evolution (§3.4): detect, probe, grow, build</h2>"
+        "<p>The <code>evolve</code> job runs the validators of §3.4.1, probes the target with "
+        "a capped search plan, grows it by Algorithm 1 on the planner's patches when the probe "
+        "fails, and offers the growth to the planner as scaffold; coverage is graded on the "
+        "original. Blue: the original; orange: growth offered; teal: growth the build uses.</p>"
+        f"{evolutions}{evolve_figures}"
     )
 
 
@@ -545,6 +621,12 @@ def summary_text(summary: dict[str, Any]) -> str:
         f"{'buildable' if r['buildable'] else 'NOT buildable: ' + str(r['cause'])}, "
         f"{r['blocks']} blocks, {r['env_steps']} env steps, {r['wall_s']:.1f} s"
         for r in summary["plans"]
+    ]
+    lines += [
+        f"evolve {r['name']}: {r['outcome']}, voxels {r['voxels_raw']} -> {r['voxels_grown']} "
+        f"-> {r['voxels_used']}, coverage {r['coverage']:.1%}, {r['unstable_voxels']} unstable "
+        f"voxels, {r['wall_s']:.1f} s"
+        for r in summary["evolutions"]
     ]
     lines.append(f"whole run {summary['seconds']:.1f} s; report: {summary['report']}")
     return "\n".join(lines)

@@ -131,9 +131,38 @@ class PlanReply(Message):
     models: list[str]
 
 
+class PatchesRequest(Message):
+    """Split a target into the planner's bottom-aligned 16^3 patches (Algorithm 4) without
+    planning them: the grid other services work on patch by patch (the evolver, §3.4.2)."""
+
+    target: VoxelGrid
+    scaffold: Array | None = None
+
+
+class PatchBox(Message):
+    """One patch of a decomposition: the global cell of its local origin, its own size in cells
+    (at most 16 each), its target voxels, and the unique patch it is solved as."""
+
+    patch_id: int
+    offset: Index3
+    extent: Index3
+    voxels: int
+    representative: int
+    mirror: str
+
+
+class PatchesReply(Message):
+    """The planner's patches of a target, its mirror planes and the count it would train."""
+
+    patches: list[PatchBox]
+    unique_patches: int
+    symmetry: list[str]
+
+
 SERVICE: Final[str] = "planner"
 
 PATTERN: Final = Procedure(SERVICE, "pattern", PatternRequest, PatternReply)
 
+PATCHES: Final = Procedure(SERVICE, "patches", PatchesRequest, PatchesReply)
 PLAN: Final = JobProcedure(SERVICE, "plan", PlanRequest, PlanReply)
 """A job: answers ``JobSubmitted`` at once, publishes progress, stores the ``PlanReply``."""

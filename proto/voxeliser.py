@@ -52,13 +52,15 @@ class VoxeliseReply(Message):
 
 
 class StructureInfo(Message):
-    """One benchmark structure of Table D.3."""
+    """One named structure: a benchmark of Table D.3 or a generalisation shape of §6.3
+    (``collection``; a shape's ``voxels_table`` is its exact voxel count)."""
 
     name: str
     title: str
     voxels_table: int
     role: str
     description: str
+    collection: Literal["table-d3", "generalisation"] = "table-d3"
 
 
 class StructureList(Message):

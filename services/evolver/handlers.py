@@ -6,10 +6,24 @@ the supports loop acts on comes from the stability service over the bus.
 
 from __future__ import annotations
 
+import time
+from typing import Final
+
+import numpy as np
+
 from proto.catalog import BlockNameError, placement_cells, placement_id
 from proto.errors import ServiceError
-from proto.evolver import SupportsReply, SupportsRequest
-from proto.messages import BlockPlacement
+from proto.evolver import (
+    EvolveReply,
+    EvolveRequest,
+    GrowthStep,
+    PatchGrowth,
+    ProbeSummary,
+    SupportsReply,
+    SupportsRequest,
+)
+from proto.messages import BlockPlacement, Structure, VoxelGrid
+from services.evolver.evolve import EvolveOutcome, PatchesFn, PlanFn, ProgressFn, evolve_target
 from services.evolver.supports import (
     SUPPORT_BLOCK,
     BlockCells,
@@ -21,6 +35,14 @@ from services.evolver.supports import (
 
 class BadStructureError(ServiceError):
     code = "bad_structure"
+
+
+class BadTargetError(ServiceError):
+    code = "bad_target"
+
+
+MAX_EVOLVE_VOXELS: Final[int] = 100_000
+"""Largest target ``evolve`` takes, voxels: the planner's own limit."""
 
 
 def structure_blocks(request: SupportsRequest) -> list[BlockCells]:
@@ -65,4 +87,100 @@ def handle_supports(request: SupportsRequest, oracle: Oracle) -> SupportsReply:
         failing=list(result.failing),
         reason=result.reason,
         seconds=result.seconds,
+    )
+
+
+def target_cells(request: EvolveRequest) -> np.ndarray:
+    """The request's target cells, (n, 3) int64, checked: non-empty, non-negative, bounded."""
+    cells = np.asarray(request.target.cells, dtype=np.int64).reshape(-1, 3)
+    if not len(cells):
+        raise BadTargetError("the target has no cells", "target.cells")
+    if cells.min() < 0:
+        raise BadTargetError("target cells must be non-negative grid indices", "target.cells")
+    if len(cells) > MAX_EVOLVE_VOXELS:
+        raise BadTargetError(
+            f"the target has {len(cells)} voxels; evolve takes at most {MAX_EVOLVE_VOXELS}",
+            "target.cells",
+        )
+    return cells
+
+
+def grid_of(template: VoxelGrid, cells: np.ndarray) -> VoxelGrid:
+    """``cells`` on ``template``'s lattice (same origin and pitch), its shape grown to fit."""
+    if not len(cells):
+        return template.model_copy(update={"cells": np.zeros((0, 3), dtype=np.int32)})
+    nx, ny, nz = (int(v) for v in np.maximum(np.asarray(template.shape), cells.max(axis=0) + 1))
+    order = np.lexsort((cells[:, 2], cells[:, 1], cells[:, 0]))
+    return VoxelGrid(
+        origin_m=template.origin_m,
+        pitch_m=template.pitch_m,
+        shape=(nx, ny, nz),
+        cells=cells[order].astype(np.int32),
+    )
+
+
+def handle_evolve(
+    request: EvolveRequest, plan: PlanFn, patches: PatchesFn, progress: ProgressFn
+) -> EvolveReply:
+    """Detect, probe, grow and build the request's target (``services.evolver.evolve``)."""
+    t0 = time.perf_counter()
+    out = evolve_target(
+        target_cells(request),
+        plan,
+        patches,
+        grow_rounds=request.grow_rounds,
+        reuse_probe=request.strategy == "search",
+        progress=progress,
+    )
+    return evolve_reply(request, out, time.perf_counter() - t0)
+
+
+def evolve_reply(request: EvolveRequest, out: EvolveOutcome, total_s: float) -> EvolveReply:
+    """The bus reply of one finished evolution."""
+    grown = len(out.required) + len(out.scaffold)
+    return EvolveReply(
+        structure=Structure(
+            name=request.name, grid=request.target, blocks=list(out.plan.structure.blocks)
+        ),
+        coverage=out.coverage,
+        buildable=out.plan.buildable and out.coverage >= 1.0,
+        unstable_voxels=out.plan.unstable_voxels,
+        voxels_raw=len(out.original),
+        voxels_grown=grown,
+        voxels_used=out.used,
+        scaffold_used=out.used - out.covered,
+        blocks=out.plan.blocks,
+        scaffold=out.scaffold.astype(np.int32),
+        violations=list(out.violations),
+        growth=[
+            GrowthStep(
+                rule=g.rule,
+                patch_id=g.patch_id,
+                added=g.added.astype(np.int32),
+                removed=g.removed.astype(np.int32),
+                reason=g.reason,
+            )
+            for g in out.growth
+        ],
+        patches=[
+            PatchGrowth(patch_id=pid, offset=offset, voxels=voxels, added_voxels=added)
+            for pid, offset, voxels, added in out.patch_growth
+        ],
+        probes=[
+            ProbeSummary(
+                round=p.round,
+                buildable=p.builds,
+                coverage=p.reply.coverage,
+                cause=p.reply.cause,
+                offered_voxels=p.offered_voxels,
+                seconds=p.seconds,
+            )
+            for p in out.probes
+        ],
+        outcome=out.outcome,
+        detect_grow_s=out.detect_grow_s,
+        probe_s=out.probe_s,
+        plan_s=out.plan_s,
+        total_s=total_s,
+        plan=out.plan,
     )

@@ -6,10 +6,20 @@ import numpy as np
 
 from proto.errors import ServiceError
 from proto.messages import BlockPlacement, Structure
-from proto.planner import PatchSummary, PatternReply, PatternRequest, PlanReply, PlanRequest
+from proto.planner import (
+    PatchBox,
+    PatchesReply,
+    PatchesRequest,
+    PatchSummary,
+    PatternReply,
+    PatternRequest,
+    PlanReply,
+    PlanRequest,
+)
 from services.planner.buildability import CertifyOracle, RobotSetup, StateOracle
 from services.planner.executors import Executor
 from services.planner.learn import TrainSettings, describe
+from services.planner.patches import decompose
 from services.planner.patterns import greedy_layers, staggered_ilp
 from services.planner.plan import (
     PlanOutcome,
@@ -167,15 +177,8 @@ def plan_reply(request: PlanRequest, outcome: PlanOutcome, models: list[str]) ->
     )
 
 
-def handle_plan(
-    request: PlanRequest,
-    progress: ProgressFn,
-    oracle: CertifyOracle | None,
-    executor: Executor,
-    registry: ModelRegistry | None,
-    judge: StateOracle | None = None,
-) -> PlanReply:
-    """Plan a build order and register the trained policies (rl)."""
+def _target_cells(request: PlanRequest | PatchesRequest) -> np.ndarray:
+    """The request's target cells, (n, 3) int64, checked: non-empty, non-negative, bounded."""
     cells = np.asarray(request.target.cells, dtype=np.int64).reshape(-1, 3)
     if not len(cells):
         raise PlanningError("the target has no cells", "target.cells")
@@ -186,11 +189,49 @@ def handle_plan(
             f"the target has {len(cells)} voxels; plan takes at most {MAX_PLAN_VOXELS}",
             "target.cells",
         )
-    scaffold = (
-        None
-        if request.scaffold is None
-        else np.asarray(request.scaffold, dtype=np.int64).reshape(-1, 3)
+    return cells
+
+
+def _scaffold_cells(request: PlanRequest | PatchesRequest) -> np.ndarray | None:
+    if request.scaffold is None:
+        return None
+    scaffold = np.asarray(request.scaffold, dtype=np.int64).reshape(-1, 3)
+    if len(scaffold) and scaffold.min() < 0:
+        raise PlanningError("scaffold cells must be non-negative grid indices", "scaffold")
+    return scaffold
+
+
+def handle_patches(request: PatchesRequest) -> PatchesReply:
+    """The target's patches as ``plan`` would cut them."""
+    dec = decompose(_target_cells(request), _scaffold_cells(request))
+    return PatchesReply(
+        patches=[
+            PatchBox(
+                patch_id=p.patch_id,
+                offset=p.offset,
+                extent=p.extent,
+                voxels=p.n_required,
+                representative=p.representative,
+                mirror=("x" if p.mirror[0] else "") + ("y" if p.mirror[1] else ""),
+            )
+            for p in dec.patches
+        ],
+        unique_patches=len(dec.unique_ids),
+        symmetry=[f"{pl.axis}={pl.position_cells:g}" for pl in dec.planes],
     )
+
+
+def handle_plan(
+    request: PlanRequest,
+    progress: ProgressFn,
+    oracle: CertifyOracle | None,
+    executor: Executor,
+    registry: ModelRegistry | None,
+    judge: StateOracle | None = None,
+) -> PlanReply:
+    """Plan a build order and register the trained policies (rl)."""
+    cells = _target_cells(request)
+    scaffold = _scaffold_cells(request)
     warm = None
     if request.strategy == "rl" and request.warm_start and registry is not None:
         progress("warm_start", 0.0, "cantilever policy")

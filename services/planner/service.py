@@ -21,7 +21,7 @@ from proto.bus import SOLVER_HANDLER_THREADS, BusConfig, ServiceRuntime
 from proto.client import Client
 from proto.errors import ServiceError
 from proto.jobs import ProgressSink
-from proto.planner import PATTERN, PLAN, SERVICE, PlanReply, PlanRequest
+from proto.planner import PATCHES, PATTERN, PLAN, SERVICE, PlanReply, PlanRequest
 from proto.stability import (
     ANALYSE,
     CERTIFY,
@@ -34,7 +34,7 @@ from proto.stability import (
 )
 from services.planner.buildability import CertifyOracle, CertifyOutcome, Stance, StateOracle
 from services.planner.executors import Executor, LocalExecutor, RayExecutor
-from services.planner.handlers import handle_pattern, handle_plan
+from services.planner.handlers import handle_patches, handle_pattern, handle_plan
 from services.planner.registry import ModelRegistry
 
 CERTIFY_TIMEOUT_S: Final[float] = 600.0
@@ -158,5 +158,6 @@ def build(
             executor.close()
 
     runtime.serve(PATTERN, handle_pattern)
+    runtime.serve(PATCHES, handle_patches)
     runtime.serve_job(PLAN, plan)
     return runtime

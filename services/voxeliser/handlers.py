@@ -20,6 +20,7 @@ from proto.voxeliser import (
     VoxeliseReply,
     VoxeliseRequest,
 )
+from services.voxeliser.generalisation import GENERALISATION_SPECS
 from services.voxeliser.mesh import TriangleMesh
 from services.voxeliser.meshio import export_mesh, load_mesh, prepare
 from services.voxeliser.structures import STRUCTURES, get_spec, structure_mesh
@@ -69,7 +70,8 @@ def handle_voxelise(request: VoxeliseRequest) -> VoxeliseReply:
 
 
 def handle_structures(_request: Empty) -> StructureList:
-    """The benchmark structures of Table D.3."""
+    """The benchmark structures of Table D.3, then the generalisation shapes of §6.3."""
+    collections = [("table-d3", STRUCTURES), ("generalisation", GENERALISATION_SPECS)]
     return StructureList(
         structures=[
             StructureInfo(
@@ -78,8 +80,10 @@ def handle_structures(_request: Empty) -> StructureList:
                 voxels_table=s.voxels_table,
                 role=s.role,
                 description=s.description,
+                collection=collection,
             )
-            for s in STRUCTURES
+            for collection, specs in collections
+            for s in specs
         ]
     )
 

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 from functools import cache
 from typing import Final
 
@@ -31,6 +30,7 @@ from numpy.typing import NDArray
 
 from proto.lattice import PITCH_M
 from services.voxeliser.errors import UnknownStructureError
+from services.voxeliser.generalisation import GENERALISATION_SPECS, SHAPES, shape_pieces
 from services.voxeliser.mesh import TriangleMesh
 from services.voxeliser.shapes import (
     CellMesh,
@@ -45,24 +45,7 @@ from services.voxeliser.shapes import (
     prism_xz,
     under_arc,
 )
-
-
-@dataclass(frozen=True)
-class StructureSpec:
-    """One row of Table D.3 and what the generated mesh looks like.
-
-    name: kebab-case id ("simple-bench"). title: the table's name ("Simple bench").
-    voxels_table: the table's voxel count at 75 mm. role: the table's "role in this thesis"
-    text, "" where the table leaves it blank. description: one line on the mesh and its
-    bounding box in cells (x by y by z).
-    """
-
-    name: str
-    title: str
-    voxels_table: int
-    role: str
-    description: str
-
+from services.voxeliser.spec import StructureSpec
 
 STRUCTURES: Final[tuple[StructureSpec, ...]] = (
     StructureSpec(
@@ -179,7 +162,9 @@ STRUCTURES: Final[tuple[StructureSpec, ...]] = (
 )
 """Table D.3, in the table's order."""
 
-_BY_NAME: Final[dict[str, StructureSpec]] = {s.name: s for s in STRUCTURES}
+_BY_NAME: Final[dict[str, StructureSpec]] = {
+    s.name: s for s in (*STRUCTURES, *GENERALISATION_SPECS)
+}
 
 
 def structure_names() -> list[str]:
@@ -193,7 +178,8 @@ def get_spec(name: str) -> StructureSpec:
         return _BY_NAME[name]
     except KeyError:
         raise UnknownStructureError(
-            f"unknown structure {name!r}; Table D.3 lists {', '.join(structure_names())}",
+            f"unknown structure {name!r}; Table D.3 lists {', '.join(structure_names())}; "
+            f"the generalisation shapes of §6.3 are {', '.join(SHAPES)}",
             field="structure",
         ) from None
 
@@ -225,7 +211,7 @@ def _to_metres(mesh: CellMesh) -> TriangleMesh:
 def _cell_pieces(name: str) -> tuple[CellMesh, ...]:
     """The structure's pieces in cell units, moved so that the bounding box starts at 0."""
     get_spec(name)
-    pieces = _BUILDERS[name]()
+    pieces = shape_pieces(name) if name in SHAPES else _BUILDERS[name]()
     low = np.min([p.vertices.min(axis=0) for p in pieces], axis=0)
     if not np.array_equal(low, np.round(low)):
         raise ValueError(f"{name}: the bounding box does not start on a cell boundary: {low}")

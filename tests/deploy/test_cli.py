@@ -21,6 +21,7 @@ COMMANDS = [
     ["pattern"],
     ["supports"],
     ["plan"],
+    ["evolve"],
     ["demo"],
 ]
 

@@ -1,4 +1,5 @@
-"""voxeliser -> planner -> stability -> evolver as real processes: `pattern`, `supports`."""
+"""voxeliser -> planner -> stability -> evolver as real processes: `pattern`, `supports`,
+`plan`, `patches` and `evolve`."""
 
 from __future__ import annotations
 
@@ -12,8 +13,10 @@ import pytest
 from deploy.cli import main as cli_main
 from deploy.site import Site
 from proto.client import connect
+from proto.errors import RemoteError
+from proto.evolver import EVOLVE, EvolveRequest
 from proto.messages import VoxelGrid
-from proto.planner import PATTERN, PLAN, PatternRequest, PlanRequest
+from proto.planner import PATCHES, PATTERN, PLAN, PatchesRequest, PatternRequest, PlanRequest
 from tests.support import free_port
 
 pytestmark = pytest.mark.integration
@@ -140,3 +143,55 @@ def test_plan_of_an_untileable_target_is_a_reported_dead_end(site: Site) -> None
     assert reply.coverage < 1.0
     assert not reply.buildable and reply.cause == "incomplete"
     assert reply.patches[0].stop == "dead_end"
+
+
+def _grid(cells: np.ndarray) -> VoxelGrid:
+    cells = np.asarray(cells, dtype=np.int32)
+    shape = tuple(int(v) + 1 for v in cells.max(axis=0)) if len(cells) else (1, 1, 1)
+    return VoxelGrid(origin_m=(0, 0, 0), pitch_m=0.075, shape=shape, cells=cells)
+
+
+def test_patches_are_the_planners_grid(site: Site) -> None:
+    slab = np.array([[x, y, z] for x in range(24) for y in range(4) for z in range(2)])
+    with connect(site=SITE, endpoint=site.endpoint, timeout_s=60) as client:
+        reply = client.call(PATCHES, PatchesRequest(target=_grid(slab)))
+    assert len(reply.patches) == 2
+    assert sum(p.voxels for p in reply.patches) == len(slab)
+    assert all(max(p.extent) <= 16 for p in reply.patches)
+
+
+def test_evolve_grows_a_one_course_cantilever_and_builds_it(
+    site: Site, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    common = ["--site", SITE, "--connect", site.endpoint, "--json"]
+    argv = ["evolve", "gen-cantilever-3", "--strategy", "search", "--out", str(tmp_path), *common]
+    assert cli_main(argv) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["outcome"] == "grown", result
+    assert result["coverage"] == 1.0 and result["buildable"] and result["unstable_voxels"] == 0
+    assert "overhang" in result["violations"]
+    assert result["voxels_raw"] < result["voxels_used"] <= result["voxels_grown"]
+    assert not result["probes"][0]["buildable"] and result["probes"][-1]["buildable"]
+    assert Path(result["files"]["picture"]).stat().st_size > 1000
+
+
+def test_evolve_sends_a_buildable_target_on_unchanged(site: Site) -> None:
+    box = np.array([[x, y, z] for x in range(4) for y in range(4) for z in range(2)])
+    with connect(site=SITE, endpoint=site.endpoint, timeout_s=60) as client:
+        reply = client.run_job(
+            EVOLVE, EvolveRequest(target=_grid(box), name="box", strategy="search"), timeout_s=300
+        )
+    assert reply.outcome == "as_is" and len(reply.probes) == 1
+    assert reply.voxels_raw == reply.voxels_grown == reply.voxels_used == 32
+    assert len(reply.scaffold) == 0 and not reply.growth
+    assert reply.coverage == 1.0 and reply.buildable
+
+
+def test_evolve_of_an_empty_target_is_a_structured_error(site: Site) -> None:
+    empty = EvolveRequest(target=_grid(np.zeros((0, 3))), name="empty")
+    with (
+        connect(site=SITE, endpoint=site.endpoint, timeout_s=60) as client,
+        pytest.raises(RemoteError) as err,
+    ):
+        client.run_job(EVOLVE, empty, timeout_s=60)
+    assert err.value.error.code == "bad_target"

@@ -12,7 +12,15 @@ import proto.stability
 import proto.voxeliser
 from proto import codec
 from proto.errors import DecodeError
-from proto.evolver import SupportsReply, SupportsRequest
+from proto.evolver import (
+    EvolveReply,
+    EvolveRequest,
+    GrowthStep,
+    PatchGrowth,
+    ProbeSummary,
+    SupportsReply,
+    SupportsRequest,
+)
 from proto.messages import (
     BlockPlacement,
     Empty,
@@ -27,7 +35,16 @@ from proto.messages import (
     Structure,
     VoxelGrid,
 )
-from proto.planner import PatchSummary, PatternReply, PatternRequest, PlanReply, PlanRequest
+from proto.planner import (
+    PatchBox,
+    PatchesReply,
+    PatchesRequest,
+    PatchSummary,
+    PatternReply,
+    PatternRequest,
+    PlanReply,
+    PlanRequest,
+)
 from proto.site import LiveService, SiteStatus
 from proto.stability import (
     AnalyseReply,
@@ -102,6 +119,41 @@ PATCH = PatchSummary(
     legal_p90=5.0,
 )
 
+PLAN_REPLY = PlanReply(
+    structure=PLACED,
+    strategy="rl",
+    coverage=1.0,
+    unstable_voxels=0,
+    buildable=True,
+    first_failing_step=None,
+    cause=None,
+    failing=[],
+    voxels_required=8,
+    voxels_used=8,
+    blocks=1,
+    stagger_fraction=0.0,
+    patches=[PATCH],
+    unique_patches=1,
+    symmetry=["x=2"],
+    env_steps=1024,
+    train_s=2.5,
+    plan_s=3.0,
+    certify_s=0.1,
+    legal_median=3.0,
+    legal_p90=5.0,
+    models=["bench-abc"],
+)
+GROWTH = GrowthStep(
+    rule="overhang",
+    patch_id=0,
+    added=np.array([[4, 0, 0]], dtype=np.int32),
+    removed=np.zeros((0, 3), dtype=np.int32),
+    reason="layer 1: footprint extruded down 1",
+)
+PROBE = ProbeSummary(
+    round=0, buildable=False, coverage=0.75, cause="incomplete", offered_voxels=0, seconds=0.2
+)
+
 EXAMPLES: dict[type[Message], Message] = {
     PlanRequest: PlanRequest(
         target=GRID,
@@ -113,29 +165,50 @@ EXAMPLES: dict[type[Message], Message] = {
         executor="local",
     ),
     PatchSummary: PATCH,
-    PlanReply: PlanReply(
-        structure=PLACED,
-        strategy="rl",
-        coverage=1.0,
-        unstable_voxels=0,
-        buildable=True,
-        first_failing_step=None,
-        cause=None,
-        failing=[],
-        voxels_required=8,
-        voxels_used=8,
-        blocks=1,
-        stagger_fraction=0.0,
-        patches=[PATCH],
+    PatchesRequest: PatchesRequest(target=GRID, scaffold=np.zeros((0, 3), dtype=np.int32)),
+    PatchBox: PatchBox(
+        patch_id=0, offset=(0, 0, 0), extent=(4, 2, 1), voxels=8, representative=0, mirror=""
+    ),
+    PatchesReply: PatchesReply(
+        patches=[
+            PatchBox(
+                patch_id=0,
+                offset=(0, 0, 0),
+                extent=(4, 2, 1),
+                voxels=8,
+                representative=0,
+                mirror="",
+            )
+        ],
         unique_patches=1,
         symmetry=["x=2"],
-        env_steps=1024,
-        train_s=2.5,
-        plan_s=3.0,
-        certify_s=0.1,
-        legal_median=3.0,
-        legal_p90=5.0,
-        models=["bench-abc"],
+    ),
+    PlanReply: PLAN_REPLY,
+    EvolveRequest: EvolveRequest(target=GRID, name="deck", strategy="search", seed=2),
+    GrowthStep: GROWTH,
+    PatchGrowth: PatchGrowth(patch_id=0, offset=(0, 0, 0), voxels=8, added_voxels=4),
+    ProbeSummary: PROBE,
+    EvolveReply: EvolveReply(
+        structure=PLACED,
+        coverage=1.0,
+        buildable=True,
+        unstable_voxels=0,
+        voxels_raw=8,
+        voxels_grown=12,
+        voxels_used=8,
+        scaffold_used=0,
+        blocks=1,
+        scaffold=np.array([[4, 0, 0]], dtype=np.int32),
+        violations=["overhang"],
+        growth=[GROWTH],
+        patches=[PatchGrowth(patch_id=0, offset=(0, 0, 0), voxels=8, added_voxels=4)],
+        probes=[PROBE],
+        outcome="grown",
+        detect_grow_s=0.01,
+        probe_s=0.2,
+        plan_s=0.3,
+        total_s=0.6,
+        plan=PLAN_REPLY,
     ),
     SupportsRequest: SupportsRequest(structure=PLACED, mode="columns", t_snap_n=8.0),
     SupportsReply: SupportsReply(

@@ -40,11 +40,14 @@ def test_exported_structures_voxelise_back_to_the_same_cells(file_type: str) -> 
     assert np.array_equal(back.grid.cells, direct.grid.cells)
 
 
-def test_listing_is_table_d3() -> None:
+def test_listing_is_table_d3_then_the_generalisation_shapes() -> None:
     listing = handle_structures(Empty())
-    assert [s.name for s in listing.structures] == [s.name for s in STRUCTURES]
-    assert len(listing.structures) == 14
-    assert listing.structures[-1].voxels_table == 9808
+    table = [s for s in listing.structures if s.collection == "table-d3"]
+    shapes = [s for s in listing.structures if s.collection == "generalisation"]
+    assert [s.name for s in table] == [s.name for s in STRUCTURES]
+    assert len(table) == 14 and table[-1].voxels_table == 9808
+    assert len(shapes) >= 13 and all(s.name.startswith("gen-") for s in shapes)
+    assert listing.structures == [*table, *shapes]
 
 
 def test_bad_inputs_raise_the_services_errors() -> None:

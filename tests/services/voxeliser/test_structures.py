@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from proto.lattice import PITCH_M
 from proto.voxeliser import StructureMeshRequest
 from services.voxeliser.errors import UnknownStructureError
+from services.voxeliser.generalisation import SHAPES
 from services.voxeliser.handlers import handle_structure_mesh
 from services.voxeliser.meshio import load_mesh, prepare
 from services.voxeliser.structures import (
@@ -450,3 +451,15 @@ def test_stl_round_trip_keeps_the_grid(name: str) -> None:
     reloaded = voxelise(prepare(load_mesh(stl, "stl")).mesh)
     assert reloaded.shape == direct.shape
     assert np.array_equal(reloaded.cells, direct.cells)
+
+
+@pytest.mark.parametrize("name", list(SHAPES))
+def test_generalisation_shapes_voxelise_to_exactly_their_cells(name: str) -> None:
+    """The §6.3 shapes are structures too (``latticetwin evolve gen-tower``): painted cells,
+    so the voxeliser gives them back exactly, moved to start at the origin."""
+    cells = SHAPES[name].cells
+    result = voxelise(prepare(structure_mesh(name)).mesh)
+    got = {tuple(c) for c in np.asarray(result.cells).tolist()}
+    assert got == {tuple(c) for c in (cells - cells.min(axis=0)).tolist()}
+    assert get_spec(name).voxels_table == len(cells)
+    assert name not in structure_names()  # Table D.3 stays its fourteen rows
