@@ -5,7 +5,9 @@ funnel of Fig. 6.3 (conceivable, in bounds, on target, legal per step: median an
 steps, training seconds, coverage, unstable voxels, blocks and stagger fraction, for ``rl``
 (several seeds) and ``search``, then the suite totals, the mask's cost per step and the
 training throughput. Every build order is replayed by the buildability checker with every
-prefix certified by the force balance under the robot's weight.
+prefix certified by the force balance under the robot's weight. ``rl`` patches warm-start from
+the cantilever policy, trained once first (its time printed on its own), as the ``plan`` job
+does (§3.3.4's warm-start curriculum); ``--no-warm-start`` trains every patch from scratch.
 
     .venv/bin/python bench/planner.py                 # both strategies, seeds 0 1 2
     .venv/bin/python bench/planner.py --strategy search
@@ -22,6 +24,7 @@ import json
 import os
 import statistics
 import sys
+import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -32,9 +35,11 @@ from numpy.typing import NDArray
 from proto.voxeliser import VoxeliseRequest
 from services.planner.buildability import CertifyOutcome, Stance
 from services.planner.executors import LocalExecutor
+from services.planner.handlers import warm_start_checkpoint
 from services.planner.learn import TrainSettings, train_patch
 from services.planner.patches import decompose
 from services.planner.plan import PlanOutcome, PlanSettings, plan_target
+from services.planner.registry import ModelRegistry
 from services.planner.search import search_plan
 from services.planner.state import BuildState, workspace
 from services.stability.certify import certify
@@ -174,12 +179,27 @@ def main() -> int:
         help="cap on one patch's training, s (default: none, as the thesis; a capped patch "
         "hands over to the policy-guided search)",
     )
+    parser.add_argument(
+        "--no-warm-start",
+        action="store_true",
+        help="train every patch from scratch (default: warm-start from the cantilever policy, "
+        "as the plan job does, §3.3.4 and §3.4.2)",
+    )
     args = parser.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     cells = {n: cells_of(n) for n in args.structures}
     rows: list[dict] = []
     strategies = ["search", "rl"] if args.strategy == "both" else [args.strategy]
-    with LocalExecutor(args.workers) as executor:
+    with (
+        LocalExecutor(args.workers) as executor,
+        tempfile.TemporaryDirectory(prefix="lt-bench-models-") as models,
+        ModelRegistry(Path(models)) as registry,
+    ):
+        warm: bytes | None = None
+        if "rl" in strategies and not args.no_warm_start:
+            t0 = time.perf_counter()
+            warm = warm_start_checkpoint(registry, TrainSettings(), executor)
+            print(f"warm-start cantilever policy trained in {time.perf_counter() - t0:.1f} s")
         for strategy in strategies:
             seeds: list[int | None] = list(args.seeds) if strategy == "rl" else [None]
             for seed in seeds:
@@ -189,6 +209,7 @@ def main() -> int:
                         strategy=strategy,  # type: ignore[arg-type]
                         seed=seed or 0,
                         train=TrainSettings(time_limit_s=args.patch_time_limit),
+                        warm_start=warm if strategy == "rl" else None,
                     )
                     t0 = time.perf_counter()
                     out = plan_target(cells[name], settings, executor, oracle, judge=judge)
