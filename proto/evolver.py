@@ -100,8 +100,9 @@ class EvolveReply(Message):
     the offered growth, and the cells the build's blocks fill (original and scaffold alike),
     so raw <= used <= grown when coverage is 1. scaffold: (m, 3) the growth offered to the
     planner. violations: the rules that fired on the original target, in C.1's order.
-    outcome: "as_is" (the probe built it, nothing grown), "grown" (grown, then built), or
-    "stuck" (growth could not make it build; the plan is the best attempt).
+    outcome: "as_is" (the first probe built it, nothing grown), "grown" (grown, and the final
+    build covers the original with every prefix standing, even where the capped probes did
+    not), or "stuck" (it does not; the plan is the best attempt).
     """
 
     structure: Structure

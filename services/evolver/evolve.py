@@ -260,6 +260,10 @@ def evolve_target(
     final = last.reply if reuse_probe and last.builds else plan(required, scaffold, "build")
     plan_s = time.perf_counter() - t if final is not last.reply else last.seconds
     filled = built_cells(final)
+    covered = len(filled & _keys(original))
+    if outcome != "as_is":  # the final build, not the capped probes, settles the outcome
+        builds = final.buildable and covered == len(original)
+        outcome = "grown" if builds else "stuck"
     return EvolveOutcome(
         original=original,
         required=required,
@@ -272,7 +276,7 @@ def evolve_target(
         outcome=outcome,
         detect_grow_s=detect_s,
         plan_s=plan_s,
-        covered=len(filled & _keys(original)),
+        covered=covered,
         used=len(filled),
     )
 
