@@ -34,6 +34,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/stability.py
 	$(BIN)/python bench/patterns.py
 	$(BIN)/python bench/planner.py
+	$(BIN)/python bench/evolver.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache
