@@ -12,6 +12,7 @@ does (§3.3.4's warm-start curriculum); ``--no-warm-start`` trains every patch f
     .venv/bin/python bench/planner.py                 # both strategies, seeds 0 1 2
     .venv/bin/python bench/planner.py --strategy search
     .venv/bin/python bench/planner.py --structures cantilever-half simple-bench --seeds 0
+    .venv/bin/python bench/planner.py --throughput-only    # env steps/s in training, per seed
 
 The thesis's figures (Apple M2, 8 cores): suite 12.8 min over 32 patches, cantilever 3.7 s,
 median patch 1,024 steps / 5.2 s, median 5 legal placements per step, p90 <= 18.
@@ -185,8 +186,16 @@ def main() -> int:
         help="train every patch from scratch (default: warm-start from the cantilever policy, "
         "as the plan job does, §3.3.4 and §3.4.2)",
     )
+    parser.add_argument(
+        "--throughput-only",
+        action="store_true",
+        help="print only the training throughput on the field notes' box (one run per seed)",
+    )
     args = parser.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    if args.throughput_only:
+        throughput(args.seeds)
+        return 0
     cells = {n: cells_of(n) for n in args.structures}
     rows: list[dict] = []
     strategies = ["search", "rl"] if args.strategy == "both" else [args.strategy]
