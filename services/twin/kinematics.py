@@ -97,8 +97,8 @@ class IkSettings:
 class Pose:
     """FK of one configuration. base_T_*: (4, 4) float64 homogeneous transforms, metres."""
 
-    base_T_foot_b: F64  # noqa: N815 - frames in the name (STYLE.md), not mixedCase
-    base_T_gripper: F64  # noqa: N815
+    base_T_foot_b: F64
+    base_T_gripper: F64
 
     @property
     def base_p_gripper_m(self) -> F64:
