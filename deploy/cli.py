@@ -13,7 +13,7 @@ from pathlib import Path
 
 import zenoh
 
-from deploy import cli_evolver, cli_planner, cli_site, cli_stability, cli_voxel
+from deploy import cli_evolver, cli_planner, cli_site, cli_stability, cli_twin, cli_voxel
 from deploy.cli_common import CliError, add_command, emit
 from deploy.site import SiteError
 from proto.errors import LatticeTwinError
@@ -42,6 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     cli_stability.add_commands(subs)
     cli_planner.add_commands(subs)
     cli_evolver.add_commands(subs)
+    cli_twin.add_commands(subs)
     p = add_command(
         subs,
         "demo",

@@ -34,9 +34,9 @@ def _array_from_wire(value: Any) -> NDArray[Any]:
         raise ValueError(f"array dtype {dtype!r} is not one of {sorted(_ALLOWED_DTYPES)}")
     if not isinstance(shape, list | tuple) or not all(isinstance(n, int) and n >= 0 for n in shape):
         raise ValueError("array shape must be a list of non-negative integers")
-    if isinstance(data, str):  # JSON carries the bytes as base64
+    if isinstance(data, str):  # JSON carries the bytes as base64 (pydantic writes URL-safe)
         try:
-            data = base64.b64decode(data, validate=True)
+            data = base64.b64decode(data, altchars=b"-_", validate=True)
         except binascii.Error as exc:
             raise ValueError(f"array data is not valid base64: {exc}") from exc
     if not isinstance(data, bytes | bytearray):

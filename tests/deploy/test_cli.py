@@ -22,6 +22,11 @@ COMMANDS = [
     ["supports"],
     ["plan"],
     ["evolve"],
+    ["twin"],
+    ["twin", "fk"],
+    ["twin", "ik"],
+    ["twin", "catalog"],
+    ["twin", "path"],
     ["demo"],
 ]
 

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import base64
+import json
+
 import numpy as np
 import pytest
 
@@ -61,6 +64,21 @@ from proto.stability import (
     SolveSettings,
     StepVerdict,
     StructureInput,
+)
+from proto.twin import (
+    ActionInfo,
+    CatalogReply,
+    ClipValidation,
+    FkReply,
+    FkRequest,
+    FootState,
+    IkReply,
+    IkRequest,
+    PathReply,
+    PathRequest,
+    PathStep,
+    PlacementFamilyInfo,
+    StanceState,
 )
 from proto.voxeliser import (
     StructureInfo,
@@ -154,6 +172,29 @@ PROBE = ProbeSummary(
     round=0, buildable=False, coverage=0.75, cause="incomplete", offered_voxels=0, seconds=0.2
 )
 
+FOOT = FootState(i=1, j=0, h_half_voxels=0, yaw_quarter_turns=0)
+STANCE = StanceState(
+    feet=[FOOT, FOOT.model_copy(update={"i": 2})], heading_quarter_turns=0, moving=0
+)
+ACTION = ActionInfo(
+    name="goForward",
+    family="walk",
+    forward_cells=2,
+    lateral_cells=0,
+    rise_half_voxels=0,
+    turn_quarters=0,
+    cost=1.0,
+    duration_s=9.0,
+)
+FAMILY = PlacementFamilyInfo(
+    name="side_left", style="side_left", swing_deg=-90.0, delta_quarter_turns=3, rank=0,
+    drop_heights_voxels=[0, 1, 2],
+)  # fmt: skip
+VALIDATION = ClipValidation(
+    runs=8, runs_passed=8, actions=1, clips=2, keyframes_checked=176, worst_error_mm=0.001,
+    branch_jumps=0, failures=[],
+)  # fmt: skip
+
 EXAMPLES: dict[type[Message], Message] = {
     PlanRequest: PlanRequest(
         target=GRID,
@@ -184,6 +225,54 @@ EXAMPLES: dict[type[Message], Message] = {
         symmetry=["x=2"],
     ),
     PlanReply: PLAN_REPLY,
+    FkRequest: FkRequest(joint_angles_rad=[0.0, 0.5, 1.0, 1.6, 0.0]),
+    FkReply: FkReply(
+        base_T_foot_b=np.eye(4),
+        base_T_gripper=np.eye(4),
+        foot_b_voxel=(2.0, 0.0, 0.0),
+        gripper_voxel=(0.5, 0.0, 0.0),
+    ),
+    IkRequest: IkRequest(target_voxel=(2.0, 0.0, 0.0), heading_rad=0.0),
+    IkReply: IkReply(
+        joint_angles_rad=[0.0, 0.5, 1.0, 1.6, 0.0],
+        success=True,
+        error_m=1e-7,
+        error_rad=1e-6,
+        iterations=3,
+        seeds_tried=1,
+        reason=None,
+        solve_s=0.0002,
+    ),
+    ActionInfo: ACTION,
+    PlacementFamilyInfo: FAMILY,
+    ClipValidation: VALIDATION,
+    CatalogReply: CatalogReply(
+        actions=[ACTION],
+        family_counts={"walk": 4},
+        placement_families=[FAMILY],
+        model_hash="ab" * 32,
+        clips=4,
+        clips_failed=0,
+        failed_clips=[],
+        keyframes=88,
+        compile_s=0.5,
+        from_cache=False,
+        validation=VALIDATION,
+    ),
+    FootState: FOOT,
+    StanceState: STANCE,
+    PathRequest: PathRequest(
+        cells=np.array([[0, 0, 0]], dtype=np.int32), start=STANCE, goal=FOOT, carrying=True
+    ),
+    PathStep: PathStep(action="goForward", stance=STANCE),
+    PathReply: PathReply(
+        status="found",
+        steps=[PathStep(action="goForward", stance=STANCE)],
+        cost=1.0,
+        expanded=3,
+        seconds=0.001,
+        reason="goal reached",
+    ),
     EvolveRequest: EvolveRequest(target=GRID, name="deck", strategy="search", seed=2),
     GrowthStep: GROWTH,
     PatchGrowth: PatchGrowth(patch_id=0, offset=(0, 0, 0), voxels=8, added_voxels=4),
@@ -439,3 +528,29 @@ def test_corrupt_arrays_are_refused() -> None:
         codec.decode(b"\xc1", VoxelGrid)
     with pytest.raises(DecodeError):
         codec.decode(b"[1, 2]", VoxelGrid, codec.JSON)
+
+
+def test_json_arrays_take_both_base64_alphabets() -> None:
+    """pydantic writes URL-safe base64; tools such as z_get users often send the standard one."""
+    eye = np.eye(4)
+    raw = eye.astype("<f8").tobytes()
+    for encode in (base64.urlsafe_b64encode, base64.b64encode):
+        body = json.dumps(
+            {
+                "schema_version": 1,
+                "base_T_foot_b": {
+                    "dtype": "float64",
+                    "shape": [4, 4],
+                    "data": encode(raw).decode(),
+                },
+                "base_T_gripper": {
+                    "dtype": "float64",
+                    "shape": [4, 4],
+                    "data": encode(raw).decode(),
+                },
+                "foot_b_voxel": [0, 0, 0],
+                "gripper_voxel": [0, 0, 0],
+            }
+        ).encode()
+        reply = codec.decode(body, FkReply, codec.JSON)
+        assert np.array_equal(reply.base_T_foot_b, eye)

@@ -1,0 +1,167 @@
+"""Calls of the twin service: the MILAbot v2 model (§4.1-4.2), its locomotion catalog (§4.3)
+and its stance planner (§4.4).
+
+Frames: ``base`` is the planted foot's sole centre (foot_a), Z up, x along the robot's heading;
+``base_T_foot_b`` is the free foot's pose in it (metres). Voxel indices are lattice pitches
+from the base foot's cell. Lattice positions of feet are cells (i, j) and sole heights in
+half-voxels (the lattice is built from full and half voxels, §4.3).
+"""
+
+from __future__ import annotations
+
+from typing import Final, Literal
+
+from pydantic import Field
+
+from proto.messages import Array, Empty, Message, Vec3
+from proto.procedures import Procedure
+
+
+class FkRequest(Message):
+    """Forward kinematics of five joint angles (θ0 yaw, θ1-θ3 pitch, θ4 roll, radians)."""
+
+    joint_angles_rad: list[float] = Field(min_length=5, max_length=5)
+
+
+class FkReply(Message):
+    """The free foot and the payload gripper in the base frame, metres and voxel indices."""
+
+    base_T_foot_b: Array
+    base_T_gripper: Array
+    foot_b_voxel: Vec3
+    gripper_voxel: Vec3
+
+
+class IkRequest(Message):
+    """Inverse kinematics for a free-foot target: a full pose ``base_T_foot_b`` (4x4 metres),
+    or a flat-foot target given as a position in voxel indices and a heading."""
+
+    base_T_foot_b: Array | None = None
+    target_voxel: Vec3 | None = None
+    heading_rad: float = 0.0
+    previous_rad: list[float] | None = Field(default=None, min_length=5, max_length=5)
+
+
+class IkReply(Message):
+    """The solution (or the best attempt), its residual and why it failed, if it did."""
+
+    joint_angles_rad: list[float]
+    success: bool
+    error_m: float
+    error_rad: float
+    iterations: int
+    seeds_tried: int
+    reason: str | None
+    solve_s: float
+
+
+class ActionInfo(Message):
+    """One catalog action (Table 4.1): what its moving foot does, in the robot's frame."""
+
+    name: str
+    family: str
+    forward_cells: int
+    lateral_cells: int
+    rise_half_voxels: int
+    turn_quarters: int
+    cost: float
+    duration_s: float
+
+
+class PlacementFamilyInfo(Message):
+    """One placement family of §4.5: its style, swing, Δ of eq. 4.1, preference rank."""
+
+    name: str
+    style: str
+    swing_deg: float
+    delta_quarter_turns: int
+    rank: int
+    drop_heights_voxels: list[int]
+
+
+class ClipValidation(Message):
+    """The world-frame check of the core clips (§4.3): both parities, four facings, random map
+    offsets; every keyframe within 5 mm of its lattice target and no elbow-branch jump."""
+
+    runs: int
+    runs_passed: int
+    actions: int
+    clips: int
+    keyframes_checked: int
+    worst_error_mm: float
+    branch_jumps: int
+    failures: list[str]
+
+
+class CatalogReply(Message):
+    """The locomotion catalog, its compiled clip library and the placement families.
+
+    clips: compiled clips (action x entry stance x payload x parity), clips_failed: those whose
+    IK missed (each named in ``failed_clips`` with its reason), keyframes: in all clips;
+    compile_s: the library's compile time (from_cache: loaded from the data folder's cache,
+    keyed by the model's hash)."""
+
+    actions: list[ActionInfo]
+    family_counts: dict[str, int]
+    placement_families: list[PlacementFamilyInfo]
+    model_hash: str
+    clips: int
+    clips_failed: int
+    failed_clips: list[str]
+    keyframes: int
+    compile_s: float
+    from_cache: bool
+    validation: ClipValidation
+
+
+class FootState(Message):
+    """A latched foot: its index cell, sole height in half-voxels, and the heading (quarter
+    turns from +x) it latched with; its stripe is that cell and the one to its left."""
+
+    i: int
+    j: int
+    h_half_voxels: int = Field(ge=0)
+    yaw_quarter_turns: int = Field(ge=0, le=3)
+
+
+class StanceState(Message):
+    """Both feet, the heading (quarter turns from +x), and which gripper moves next."""
+
+    feet: list[FootState] = Field(min_length=2, max_length=2)
+    heading_quarter_turns: int = Field(ge=0, le=3)
+    moving: int = Field(ge=0, le=1)
+
+
+class PathRequest(Message):
+    """Walk from ``start`` to a foot stripe (``goal``), on a world of occupied cells (n, 3)
+    (i, j, k; k = 0 the ground layer), optionally carrying a block (budget 50,000 nodes)."""
+
+    cells: Array
+    start: StanceState
+    goal: FootState
+    goal_heading_quarter_turns: int | None = Field(default=None, ge=0, le=3)
+    carrying: bool = False
+
+
+class PathStep(Message):
+    action: str
+    stance: StanceState
+
+
+class PathReply(Message):
+    """A path, or a proof that there is none in the region (``exhausted``, ``unreachable``),
+    or ``budget_spent`` (no proof)."""
+
+    status: Literal["found", "unreachable", "exhausted", "budget_spent"]
+    steps: list[PathStep]
+    cost: float
+    expanded: int
+    seconds: float
+    reason: str
+
+
+SERVICE: Final[str] = "twin"
+FK: Final = Procedure(SERVICE, "fk", FkRequest, FkReply)
+IK: Final = Procedure(SERVICE, "ik", IkRequest, IkReply)
+CATALOG: Final = Procedure(SERVICE, "catalog", Empty, CatalogReply)
+PATH: Final = Procedure(SERVICE, "path", PathRequest, PathReply)

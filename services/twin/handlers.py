@@ -1,0 +1,175 @@
+"""The twin's procedures as plain functions; ``service.py`` wires them to the bus."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+
+from proto.errors import ServiceError
+from proto.lattice import PITCH_M
+from proto.messages import Empty
+from proto.twin import (
+    ActionInfo,
+    CatalogReply,
+    ClipValidation,
+    FkReply,
+    FkRequest,
+    FootState,
+    IkReply,
+    IkRequest,
+    PathReply,
+    PathRequest,
+    PathStep,
+    PlacementFamilyInfo,
+    StanceState,
+)
+from services.twin.clip_validation import ValidationReport
+from services.twin.clips import ClipLibrary
+from services.twin.families import FAMILIES
+from services.twin.kinematics import fk, flat_pose, ik
+from services.twin.locomotion import ACTIONS, FAMILY_COUNTS
+from services.twin.robot import default_robot, model_hash
+from services.twin.stance import CarriedBlock, Goal, plan
+from services.twin.world import Foot, Stance, World
+
+MAX_WORLD_CELLS = 200_000
+"""Largest world ``path`` takes, occupied cells (a 16^3 patch is 4,096; a village a few 10k)."""
+
+
+ROBOT_LOCK = threading.Lock()
+"""The shared pinocchio model holds mutable data: one solve at a time across handler threads."""
+
+
+class BadTwinRequestError(ServiceError):
+    code = "bad_request"
+
+
+def handle_fk(request: FkRequest) -> FkReply:
+    with ROBOT_LOCK:
+        pose = fk(np.asarray(request.joint_angles_rad, dtype=np.float64), default_robot())
+    fv, gv = pose.foot_b_voxel, pose.gripper_voxel
+    return FkReply(
+        base_T_foot_b=pose.base_T_foot_b,
+        base_T_gripper=pose.base_T_gripper,
+        foot_b_voxel=(float(fv[0]), float(fv[1]), float(fv[2])),
+        gripper_voxel=(float(gv[0]), float(gv[1]), float(gv[2])),
+    )
+
+
+def handle_ik(request: IkRequest) -> IkReply:
+    if (request.base_T_foot_b is None) == (request.target_voxel is None):
+        raise BadTwinRequestError("give one target: base_T_foot_b or target_voxel", "target_voxel")
+    if request.base_T_foot_b is not None:
+        target = np.asarray(request.base_T_foot_b, dtype=np.float64)
+        if target.shape != (4, 4):
+            raise BadTwinRequestError("base_T_foot_b must be 4x4", "base_T_foot_b")
+    else:
+        assert request.target_voxel is not None
+        target = flat_pose(np.asarray(request.target_voxel) * PITCH_M, request.heading_rad)
+    previous = None if request.previous_rad is None else np.asarray(request.previous_rad)
+    t0 = time.perf_counter()
+    try:
+        with ROBOT_LOCK:
+            result = ik(target, q_prev=previous, robot=default_robot())
+    except ValueError as exc:
+        raise BadTwinRequestError(str(exc), "base_T_foot_b") from exc
+    return IkReply(
+        joint_angles_rad=[float(v) for v in result.q_rad],
+        success=result.success,
+        error_m=result.error_m,
+        error_rad=result.error_rad,
+        iterations=result.iterations,
+        seeds_tried=result.seeds_tried,
+        reason=result.reason,
+        solve_s=time.perf_counter() - t0,
+    )
+
+
+def handle_catalog(_request: Empty, library: ClipLibrary, report: ValidationReport) -> CatalogReply:
+    """The catalog, the families, and the compiled library with its validation."""
+    return CatalogReply(
+        actions=[
+            ActionInfo(
+                name=a.name,
+                family=a.family,
+                forward_cells=a.forward_cells,
+                lateral_cells=a.lateral_cells,
+                rise_half_voxels=a.rise_half,
+                turn_quarters=a.turn_quarters,
+                cost=a.cost,
+                duration_s=a.duration_s,
+            )
+            for a in ACTIONS
+        ],
+        family_counts={str(k): v for k, v in FAMILY_COUNTS.items()},
+        placement_families=[
+            PlacementFamilyInfo(
+                name=f.name,
+                style=f.style,
+                swing_deg=f.swing_deg,
+                delta_quarter_turns=f.delta_q,
+                rank=f.rank,
+                drop_heights_voxels=list(f.drop_heights),
+            )
+            for f in FAMILIES
+        ],
+        model_hash=model_hash(),
+        clips=len(library.clips),
+        clips_failed=len(library.failed),
+        failed_clips=[f"{c.action} ({c.payload}, {c.parity}): {c.reason}" for c in library.failed],
+        keyframes=library.n_keyframes,
+        compile_s=library.compile_s,
+        from_cache=library.from_cache,
+        validation=ClipValidation(
+            runs=report.runs,
+            runs_passed=report.runs_passed,
+            actions=report.actions,
+            clips=report.clips,
+            keyframes_checked=report.keyframes_checked,
+            worst_error_mm=report.worst_error_mm,
+            branch_jumps=report.branch_jumps,
+            failures=[str(f) for f in report.failures[:20]],
+        ),
+    )
+
+
+def _foot(f: FootState) -> Foot:
+    return Foot(f.i, f.j, f.h_half_voxels, f.yaw_quarter_turns)
+
+
+def _state(s: Stance) -> StanceState:
+    return StanceState(
+        feet=[
+            FootState(i=f.i, j=f.j, h_half_voxels=f.h, yaw_quarter_turns=f.yaw % 4) for f in s.feet
+        ],
+        heading_quarter_turns=s.heading % 4,
+        moving=s.moving,
+    )
+
+
+def handle_path(request: PathRequest) -> PathReply:
+    cells = np.asarray(request.cells, dtype=np.int64).reshape(-1, 3)
+    if len(cells) > MAX_WORLD_CELLS:
+        raise BadTwinRequestError(
+            f"the world has {len(cells)} cells; path takes at most {MAX_WORLD_CELLS}", "cells"
+        )
+    if len(cells) and cells[:, 2].min() < 0:
+        raise BadTwinRequestError("cells must have k >= 0 (k = 0 the ground layer)", "cells")
+    world = World.from_cells((int(i), int(j), int(k)) for i, j, k in cells)
+    start = Stance(
+        (_foot(request.start.feet[0]), _foot(request.start.feet[1])),
+        request.start.heading_quarter_turns,
+        request.start.moving,
+    )
+    goal = Goal(_foot(request.goal), heading=request.goal_heading_quarter_turns)
+    result = plan(world, start, goal, carried=CarriedBlock() if request.carrying else None)
+    return PathReply(
+        status=result.status,
+        steps=[PathStep(action=s.action.name, stance=_state(s.stance)) for s in result.path],
+        cost=result.cost,
+        expanded=result.expanded,
+        seconds=result.elapsed_s,
+        reason=result.reason,
+    )

@@ -1,0 +1,76 @@
+"""The twin as a real process on loopback: `fk`, `ik`, `catalog` and `path` over Zenoh."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from deploy.cli import main as cli_main
+from deploy.site import Site
+from proto.client import connect
+from proto.errors import RemoteError
+from proto.twin import FK, IK, FkRequest, IkRequest
+from tests.support import free_port
+
+pytestmark = pytest.mark.integration
+
+SITE = "twin"
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Site]:
+    with Site(
+        name=SITE,
+        listen=(f"tcp/127.0.0.1:{free_port()}",),
+        services=["voxeliser", "twin"],
+        log_dir=tmp_path_factory.mktemp("logs"),
+        data_dir=tmp_path_factory.mktemp("data"),
+    ) as running:
+        yield running
+
+
+def test_ik_of_a_lattice_target_then_fk_returns_it(site: Site) -> None:
+    with connect(site=SITE, endpoint=site.endpoint, timeout_s=60) as client:
+        solved = client.call(IK, IkRequest(target_voxel=(2.0, 0.0, 1.0), heading_rad=0.0))
+        assert solved.success and solved.error_m < 1e-4
+        pose = client.call(FK, FkRequest(joint_angles_rad=solved.joint_angles_rad))
+    assert np.allclose(pose.foot_b_voxel, (2.0, 0.0, 1.0), atol=1e-3)
+
+
+def test_a_bad_ik_request_is_a_structured_error_and_the_service_stays_up(site: Site) -> None:
+    with connect(site=SITE, endpoint=site.endpoint, timeout_s=60) as client:
+        with pytest.raises(RemoteError) as both:
+            client.call(IK, IkRequest(target_voxel=(1.0, 0, 0), base_T_foot_b=np.eye(4)))
+        assert both.value.error.code == "bad_request"
+        far = client.call(IK, IkRequest(target_voxel=(20.0, 0.0, 0.0)))
+        assert not far.success and far.reason
+        assert client.call(FK, FkRequest(joint_angles_rad=[0.0] * 5)).foot_b_voxel is not None
+
+
+def test_catalog_compiles_validates_and_caches_its_clips(
+    site: Site, capsys: pytest.CaptureFixture[str]
+) -> None:
+    common = ["--site", SITE, "--connect", site.endpoint, "--json"]
+    assert cli_main(["twin", "catalog", *common]) == 0
+    first = json.loads(capsys.readouterr().out)
+    assert len(first["actions"]) == 62 and first["family_counts"]["walk"] == 4
+    assert len(first["placement_families"]) == 21
+    assert first["clips"] > 0 and first["clips_failed"] == 0
+    v = first["validation"]
+    assert v["runs"] > 0 and v["runs_passed"] == v["runs"]
+    assert v["worst_error_mm"] <= 5.0 and v["branch_jumps"] == 0
+
+
+def test_path_on_the_floor_and_a_picture(
+    site: Site, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    common = ["--site", SITE, "--connect", site.endpoint, "--json"]
+    argv = ["twin", "path", "--start", "2,2", "--goal", "10,2", "--out", str(tmp_path), *common]
+    assert cli_main(argv) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["status"] == "found" and len(result["steps"]) >= 4
+    assert Path(result["files"]["picture"]).stat().st_size > 1000
