@@ -13,7 +13,9 @@ Each stage is a client of the bus and adds one section to ``report.html``:
    jobs by the masked MaskablePPO policy and by the search on the same mask, every prefix
    certified by the stability service with the robot's weight where it stands to place;
 5. target evolution (§3.4): a one-course cantilever and a portal with a short leg detected,
-   probed, grown and built by the ``evolve`` job, coverage graded on the original.
+   probed, grown and built by the ``evolve`` job, coverage graded on the original;
+6. the twin (Chapter 4): the locomotion catalog, its compiled clip library and validation, and
+   a stance path up a staircase planned in one search.
 
 Later stages join here as they land, so the demo always shows the whole system as it is.
 """
@@ -30,12 +32,14 @@ import urllib.request
 from pathlib import Path
 from typing import Any, Final
 
+import numpy as np
 from prometheus_client.parser import text_string_to_metric_families
 from tqdm import tqdm
 
 from deploy.cli_evolver import evolve_summary, save_evolve_picture
 from deploy.cli_planner import plan_summary, save_plan_picture
 from deploy.cli_stability import analyse_structure, unstable_voxels, verdict_cells
+from deploy.cli_twin import save_path_picture
 from deploy.cli_voxel import voxelise_summary, write_voxel_outputs
 from deploy.pictures import contact_sheet
 from deploy.site import Site, free_loopback_port
@@ -54,6 +58,7 @@ from proto.stability import (
     SolveSettings,
     StructureInput,
 )
+from proto.twin import CATALOG, PATH, FootState, PathRequest, StanceState
 from proto.voxeliser import STRUCTURES, VOXELISE, VoxeliseReply, VoxeliseRequest
 from services.stability.examples import STAIR_BLOCK, STAIR_STEPS, staircase, staircase_robot
 
@@ -329,6 +334,61 @@ def evolve_stage(client: Client, out: Path) -> dict[str, Any]:
     return {"evolutions": rows}
 
 
+# -- stage 6: the twin -----------------------------------------------------------------------
+
+TWIN_STAIR_COURSES: Final[int] = 6
+"""Courses of the staircase the demo's robot climbs (Figure 4.4 climbs twelve)."""
+
+
+def twin_stage(client: Client, out: Path) -> dict[str, Any]:
+    """The catalog with its compiled clips and their validation, and a stance path up a
+    staircase of one-voxel steps with two-cell treads, planned in one search (Figure 4.4)."""
+    catalog = client.call(CATALOG, Empty(), timeout_s=600.0)
+    cells = np.array(
+        [
+            (i, j, k)
+            for step in range(TWIN_STAIR_COURSES)
+            for i in range(4 + 2 * step, 4 + 2 * TWIN_STAIR_COURSES)
+            for j in range(0, 4)
+            for k in (step,)
+        ],
+        dtype=np.int64,
+    )
+    start = StanceState(
+        feet=[
+            FootState(i=0, j=1, h_half_voxels=0, yaw_quarter_turns=0),
+            FootState(i=1, j=1, h_half_voxels=0, yaw_quarter_turns=0),
+        ],
+        heading_quarter_turns=0,
+        moving=0,
+    )
+    top = 4 + 2 * (TWIN_STAIR_COURSES - 1)
+    goal = FootState(i=top, j=1, h_half_voxels=2 * TWIN_STAIR_COURSES, yaw_quarter_turns=0)
+    path = client.call(PATH, PathRequest(cells=cells.astype(np.int32), start=start, goal=goal))
+    picture = save_path_picture(cells, path, out / "twin-path.png")
+    v = catalog.validation
+    return {
+        "twin": {
+            "actions": len(catalog.actions),
+            "placement_families": len(catalog.placement_families),
+            "clips": catalog.clips,
+            "clips_failed": catalog.clips_failed,
+            "keyframes": catalog.keyframes,
+            "compile_s": catalog.compile_s,
+            "runs": v.runs,
+            "runs_passed": v.runs_passed,
+            "worst_error_mm": v.worst_error_mm,
+            "branch_jumps": v.branch_jumps,
+            "path_status": path.status,
+            "path_moves": len(path.steps),
+            "path_expanded": path.expanded,
+            "path_ms": path.seconds * 1e3,
+            "courses": TWIN_STAIR_COURSES,
+            "picture": picture.name,
+        }
+    }
+
+
 # -- the run ------------------------------------------------------------------------------
 
 
@@ -343,7 +403,7 @@ def run_demo(out: Path, progress: bool = True) -> dict[str, Any]:
         log_dir=out / "logs",
         data_dir=data,
     )
-    bar = tqdm(total=7, desc="demo", unit="stage", file=sys.stderr, disable=not progress)
+    bar = tqdm(total=8, desc="demo", unit="stage", file=sys.stderr, disable=not progress)
     t_start = time.perf_counter()
     bar.set_postfix_str("starting the site")
     summary: dict[str, Any] = {"site": site.name, "report": str(out / "report.html")}
@@ -365,8 +425,11 @@ def run_demo(out: Path, progress: bool = True) -> dict[str, Any]:
             bar.set_postfix_str("evolution")
             summary.update(evolve_stage(client, out))
             bar.update(1)
+            bar.set_postfix_str("twin")
+            summary.update(twin_stage(client, out))
+            bar.update(1)
             requests = 0.0
-            for service in ("voxeliser", "stability", "planner", "evolver"):
+            for service in ("voxeliser", "stability", "planner", "evolver", "twin"):
                 about = client.call(info(service), Empty())
                 requests += _scrape_requests(about.metrics_port) if about.metrics_port else 0.0
             summary["requests_counted"] = requests
@@ -511,6 +574,7 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
         f"{html.escape(r['name'])}, {html.escape(r['strategy'])}</figcaption></figure>"
         for r in summary["plans"]
     )
+    t = summary["twin"]
     evolutions = _table(
         [
             "structure",
@@ -584,6 +648,16 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
         "fails, and offers the growth to the planner as scaffold; coverage is graded on the "
         "original. Blue: the original; orange: growth offered; teal: growth the build uses.</p>"
         f"{evolutions}{evolve_figures}"
+        "<h2>The twin (Chapter 4): catalog, clips, a stance path</h2>"
+        f"<p>{t['actions']} locomotion actions (Table 4.1's 61 and switchLeg) and "
+        f"{t['placement_families']} placement families; {t['clips']} clips of 22 IK keyframes "
+        f"({t['clips_failed']} failed), compiled in {t['compile_s']:.1f} s and cached by the "
+        f"model's hash; validation {t['runs_passed']} of {t['runs']} runs (both parities, four "
+        f"facings, random offsets), worst keyframe {t['worst_error_mm']:.4f} mm, "
+        f"{t['branch_jumps']} elbow-branch jumps. Stance A* up {t['courses']} one-voxel "
+        f"courses in one search: {html.escape(t['path_status'])}, {t['path_moves']} moves, "
+        f"{t['path_expanded']} nodes, {t['path_ms']:.0f} ms. Teal: the foot stripes of every "
+        "stance along the path.</p><img src='twin-path.png' width='800'>"
     )
 
 
@@ -628,6 +702,12 @@ def summary_text(summary: dict[str, Any]) -> str:
         f"voxels, {r['wall_s']:.1f} s"
         for r in summary["evolutions"]
     ]
+    t = summary["twin"]
+    lines.append(
+        f"twin: {t['clips']} clips ({t['clips_failed']} failed), validation {t['runs_passed']} of "
+        f"{t['runs']} runs, worst {t['worst_error_mm']:.4f} mm; staircase path {t['path_status']}, "
+        f"{t['path_moves']} moves, {t['path_expanded']} nodes"
+    )
     lines.append(f"whole run {summary['seconds']:.1f} s; report: {summary['report']}")
     return "\n".join(lines)
 
