@@ -117,7 +117,7 @@ def main() -> int:
             f"{'target':22s} {'raw':>5s} {'grown':>5s} {'used':>5s} {'cover':>6s} {'blocks':>6s} "
             f"{'outcome':>7s} {'grow_s':>7s} {'probe_s':>7s} {'plan_s':>7s} {'row_s':>7s}  rules"
         )
-        print(header)
+        print(header + "  [what produced the sequence]")
         for name, cells in targets:
             t0 = time.perf_counter()
             out = evolve_target(cells, plan, patches, reuse_probe=args.strategy == "search")
@@ -148,6 +148,7 @@ def row(name: str, out: EvolveOutcome, row_s: float) -> dict[str, Any]:
         "plan_s": out.plan_s,
         "row_s": row_s,
         "env_steps": out.plan.env_steps,
+        "stops": sorted({p.stop for p in out.plan.patches}),
     }
 
 
@@ -156,7 +157,7 @@ def print_row(r: dict[str, Any]) -> None:
         f"{r['target']:22s} {r['raw']:5d} {r['grown']:5d} {r['used']:5d} "
         f"{r['coverage']:6.3f} {r['blocks']:6d} {r['outcome']:>7s} {r['detect_grow_s']:7.3f} "
         f"{r['probe_s']:7.1f} {r['plan_s']:7.1f} {r['row_s']:7.1f}  "
-        f"{','.join(r['growth_rules']) or '-'}"
+        f"{','.join(r['growth_rules']) or '-'}  [{','.join(r['stops'])}]"
     )
 
 

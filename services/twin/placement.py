@@ -305,7 +305,7 @@ def _settle(
     return None
 
 
-def _walk(
+def walk_stances(
     world: World, start: Stance, cand: Stance, carried: CarriedBlock, settings: PlanSettings | None
 ) -> tuple[tuple[Step, ...], Stance | None, str]:
     """A walk from ``start`` ending exactly in ``cand``'s geometry with its moving foot free:
@@ -405,7 +405,9 @@ def choose_placement(
                 if walks >= s.max_walks:
                     return infeasible(f"{walks} walks planned, none arrived", walks)
                 walks += 1
-                steps, arrival, why = _walk(world, robot_stance, cand, carried, s.plan_settings)
+                steps, arrival, why = walk_stances(
+                    world, robot_stance, cand, carried, s.plan_settings
+                )
                 if arrival is None:
                     reject(why)
                     continue

@@ -1,0 +1,366 @@
+"""The building-sequence executor (§4.6, §5.1.2): one structure, one or more robots in turn.
+
+Each block of the sequence (after the stagger pass, ``services.twin.stagger``) is one cycle of
+the robot whose turn it is (round-robin, one robot moving at a time on one simulated clock,
+§5.1.2's "one robot plays at a time in the executor"):
+
+1. **stock.** Every robot draws from its own *stock stripe* (§5.1.2's work partition): a 2x2
+   pad flush against one face of the structure's footprint (robot r takes
+   ``BuildSettings.stock_faces[r % len]``), centred on it, the robot standing on it facing the
+   structure with the stock presented behind it. The pad is the *climb column* of Fig. 5.3d:
+   before a block whose lowest course is k, a robot whose pad is lower first raises it with a
+   2x2 climb plate it places like any block (a *support*), so the pad top stays flush with
+   the working course and the robot never has to climb more than the catalog's risers;
+2. **pickup** from behind, a fixed gesture (``PICKUP_MOVES``, ``PICKUP_S``);
+3. **walk**, carrying, and **place**: ``choose_placement`` picks the family against the world
+   as built so far plus the other robots' bodies and plans the walk; every carried
+   orientation the feed can present is tried (§4.5.1: the feed presents the block in the
+   orientation Eq. 4.1 asks for);
+4. **return.** In real mode (a per-robot flag, §5.1.2) the robot first steps back onto the
+   placed block, a 2x1 tread on its top, and then walks home; the whole path (place, step on,
+   return) must validate, else it falls back to the plain return walk. Off real mode it
+   always walks straight back to its stock pad.
+
+A block with no feasible family is recorded in ``BuildResult.failed`` and the build goes on;
+a robot that cannot get home is *stranded* and its later blocks fail with that reason.
+Durations: every locomotion action its ``duration_s`` (9.0 s, §6.5.1), the gestures theirs.
+
+Pure module: no zenoh, no I/O.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import Final, Literal
+
+from proto.catalog import block as catalog_block
+from proto.messages import BlockPlacement
+from services.twin.locomotion import NOMINAL_MOVE_S
+from services.twin.placement import (
+    PlacementChoice,
+    PlacementSettings,
+    choose_placement,
+    symmetry_period,
+    walk_stances,
+)
+from services.twin.stagger import Cell, auto_order, cells_of, stagger_order
+from services.twin.stance import Goal, PlanSettings, Step, plan
+from services.twin.timeline import BuildResult, Event, EventKind, FailedBlock, Placement
+from services.twin.world import (
+    HALF_VOXELS_PER_VOXEL,
+    STANCE_HEADROOM_HALF_VOXELS,
+    Foot,
+    Stance,
+    World,
+)
+
+PICKUP_S: Final[float] = NOMINAL_MOVE_S
+"""Duration of the pickup from behind: one movement, 9.0 s (§2.2, §6.5.1)."""
+
+PICKUP_MOVES: Final[int] = 1
+"""Moves a pickup counts: one (§2.2's "Pick up / hand off" is one movement)."""
+
+PLACE_S: Final[float] = NOMINAL_MOVE_S
+"""Duration of the rotate-and-drop gesture: one movement, 9.0 s (§6.5.1)."""
+
+PLACE_MOVES: Final[int] = 1
+"""Moves a placement gesture counts: one (§6.5, "one move per 2x2 block")."""
+
+CLIMB_PLATE: Final[str] = "2x2"
+"""The block that raises a stock pad by one voxel (Fig. 5.3d's climb plate, sized to the pad)."""
+
+PLATE_DROP_HEIGHTS: Final[tuple[int, ...]] = (-1, 0)
+"""Drop heights a climb plate is placed at: from the structure's top or level with the pad,
+never from below, where the robot would be left under a pad it cannot climb."""
+
+GATE_RETRIES: Final[int] = 3
+"""Choices retried, each with the last arrival stance barred, when the robot could not walk
+home from it (Algorithm 3, line 20: the there-and-back gate)."""
+
+STEP_ON_NODE_BUDGET: Final[int] = 8_000
+"""A* budget of one step-on search: the tread is a few moves away, so a short search."""
+
+Face = Literal["-x", "+x", "-y", "+y"]
+"""A face of the structure's footprint a stock pad stands against."""
+
+
+@dataclass(frozen=True)
+class BuildSettings:
+    """Executor settings; the defaults are §4.6's and §5.1.2's."""
+
+    order: Literal["given", "auto"] = "given"
+    """"given": the sequence as supplied (the planner's, §4.6); "auto": by height then across
+    the layer (``stagger.auto_order``)."""
+    stagger_pass: bool = True
+    """Run the stagger topological pass over the sequence (§4.6's first gate)."""
+    real_mode: bool | tuple[bool, ...] = False
+    """Step back onto each placed block (§5.1.2); one flag for all robots or one per robot."""
+    stock_faces: tuple[Face, ...] = ("-x", "+x", "-y", "+y")
+    """The face each robot's stock pad stands against, robot r taking entry r % len."""
+    stock_gap_cells: int = 0
+    """Cells between the footprint and the pad (0: flush, as Fig. 5.3d's pedestal)."""
+    climb_column: bool = True
+    """Raise each pad with climb plates to the working course; off, the stock stays on the
+    ground."""
+    placement: PlacementSettings | None = None
+    """Family selection settings (None: §4.6's)."""
+    plan_settings: PlanSettings | None = None
+    """Stance A* settings of the return walks (None: §4.4's)."""
+
+
+def stock_stance(cells: Sequence[Cell], face: Face, gap: int, h: int = 0) -> Stance:
+    """The pickup stance on the 2x2 pad against ``face`` of the cells' footprint: facing the
+    structure, back foot (``feet[0]``, the moving one) at the outer edge."""
+    i0, i1 = min(c[0] for c in cells), max(c[0] for c in cells)
+    j0, j1 = min(c[1] for c in cells), max(c[1] for c in cells)
+    ic, jc = (i0 + i1 + 1) // 2, (j0 + j1 + 1) // 2
+    if face == "-x":
+        back, front, heading = Foot(i0 - 2 - gap, jc - 1, h, 0), Foot(i0 - 1 - gap, jc - 1, h, 0), 0
+    elif face == "+x":
+        back, front, heading = Foot(i1 + 2 + gap, jc, h, 2), Foot(i1 + 1 + gap, jc, h, 2), 2
+    elif face == "-y":
+        back, front, heading = Foot(ic, j0 - 2 - gap, h, 1), Foot(ic, j0 - 1 - gap, h, 1), 1
+    else:
+        back, front, heading = Foot(ic - 1, j1 + 2 + gap, h, 3), Foot(ic - 1, j1 + 1 + gap, h, 3), 3
+    return Stance((back, front), heading, 0)
+
+
+def pad_cells(pickup: Stance) -> tuple[Cell, ...]:
+    """The 2x2 pad under a pickup stance, at the layer just below its soles."""
+    k = pickup.feet[0].h // HALF_VOXELS_PER_VOXEL - 1
+    return tuple(sorted((i, j, k) for f in pickup.feet for i, j in f.stripe()))
+
+
+def _raised(stance: Stance, dh: int) -> Stance:
+    feet = tuple(replace(f, h=f.h + dh) for f in stance.feet)
+    return Stance((feet[0], feet[1]), stance.heading, stance.moving)
+
+
+def same_place(a: Stance, b: Stance) -> bool:
+    """Whether two stances stand on the same stripes with the same heading (either parity)."""
+    return a.heading % 4 == b.heading % 4 and {f.key for f in a.feet} == {f.key for f in b.feet}
+
+
+def walk_to(
+    world: World, start: Stance, home: Stance, settings: PlanSettings | None
+) -> tuple[Step, ...] | None:
+    """A walk (not carrying) from ``start`` onto ``home``'s stripes and heading, either foot
+    planted last (the arrival's parity is free), or None."""
+    if same_place(start, home):
+        return ()
+    for moving in (home.moving, 1 - home.moving):
+        cand = Stance(home.feet, home.heading, moving)
+        steps, arrival, _ = walk_stances(world, start, cand, None, settings)  # type: ignore[arg-type]
+        if arrival is not None:
+            return steps
+    return None
+
+
+@dataclass
+class _Robot:
+    """A robot's mutable state during the build."""
+
+    rid: int
+    stance: Stance
+    pickup: Stance
+    real_mode: bool
+    stranded: str = ""
+
+    def body_slabs(self) -> set[tuple[int, int, int]]:
+        """The robot as an obstacle for the others: its stripes up to the stance headroom."""
+        return {
+            (i, j, s)
+            for f in self.stance.feet
+            for i, j in f.stripe()
+            for s in range(f.h, f.h + STANCE_HEADROOM_HALF_VOXELS)
+        }
+
+
+def _tread_goals(cells: Sequence[Cell]) -> list[Foot]:
+    """2x1 treads on the top of a placed block: every stripe of two top cells (§5.1.2)."""
+    k_top = max(c[2] for c in cells)
+    top = {(i, j) for i, j, k in cells if k == k_top}
+    h = HALF_VOXELS_PER_VOXEL * (k_top + 1)
+    goals = [Foot(i, j, h, 0) for i, j in sorted(top) if (i, j + 1) in top]
+    goals += [Foot(i, j, h, 1) for i, j in sorted(top) if (i - 1, j) in top]
+    return goals
+
+
+class _Executor:
+    """One build: the world, the clock, the robots and the records."""
+
+    def __init__(self, blocks: Sequence[BlockPlacement], n_robots: int, s: BuildSettings) -> None:
+        self.blocks, self.s = blocks, s
+        self.slabs: set[tuple[int, int, int]] = set()
+        self.clock = 0.0
+        self.events: list[Event] = []
+        self.placements: list[Placement] = []
+        self.failed: list[FailedBlock] = []
+        every = [c for b in blocks for c in cells_of(b)] or [(0, 0, 0)]
+        flags = s.real_mode if isinstance(s.real_mode, tuple) else (s.real_mode,) * n_robots
+        self.robots: list[_Robot] = []
+        for r in range(n_robots):
+            pick = stock_stance(every, s.stock_faces[r % len(s.stock_faces)], s.stock_gap_cells)
+            real = bool(flags[r]) if r < len(flags) else False
+            self.robots.append(_Robot(r, pick, pick, real))
+
+    def world_for(self, rid: int) -> World:
+        """The built world plus every other robot's body."""
+        slabs = set(self.slabs)
+        for other in self.robots:
+            if other.rid != rid:
+                slabs |= other.body_slabs()
+        return World(frozenset(slabs))
+
+    def emit(self, rob: _Robot, kind: EventKind, action: str, dur: float, stance: Stance,
+             block: int | None, cells: tuple[Cell, ...] = ()) -> None:  # fmt: skip
+        self.events.append(Event(self.clock, dur, rob.rid, kind, action, stance, block, cells))
+        self.clock += dur
+        rob.stance = stance
+
+    def walk_home(self, rob: _Robot, world: World, home: Stance) -> tuple[Step, ...] | None:
+        """The walk from where the robot stands to ``home`` exactly, or None."""
+        return walk_to(world, rob.stance, home, self.s.plan_settings)
+
+    def cycle(self, rob: _Robot, idx: int | None, name: str, cells: Sequence[Cell],
+              orientation: int, home: Stance | None = None) -> bool:  # fmt: skip
+        """Pickup, walk, place and return (to ``home``, default the robot's pickup stance, which
+        it becomes) for one block; False (and recorded) if it fails."""
+        if rob.stranded:
+            self.failed.append(FailedBlock(idx, name, rob.rid, rob.stranded))
+            return False
+        if not same_place(rob.stance, rob.pickup):  # a return that failed last cycle: try it again
+            back = self.walk_home(rob, self.world_for(rob.rid), rob.pickup)
+            if back is None:
+                rob.stranded = "the robot is stranded: no walk back to its stock stripe"
+                self.failed.append(FailedBlock(idx, name, rob.rid, rob.stranded))
+                return False
+            for st in back:
+                self.emit(rob, "return", st.action.name, st.action.duration_s, st.stance, idx)
+        target_home = home or rob.pickup
+        picked = self.select(rob, idx is None, name, cells, orientation, target_home)
+        if isinstance(picked, str):
+            self.failed.append(FailedBlock(idx, name, rob.rid, picked))
+            return False
+        choice, walk = picked
+        assert choice.stance is not None and choice.family is not None
+        start, n0 = self.clock, len(self.events)
+        self.emit(rob, "pickup", "pickup", PICKUP_S, rob.stance, idx)
+        for st in choice.walk:
+            self.emit(rob, "walk", st.action.name, st.action.duration_s, st.stance, idx)
+        landed = tuple(choice.landing_cells)
+        kind: EventKind = "support" if idx is None else "place"
+        self.emit(rob, kind, choice.family.name, PLACE_S, choice.stance, idx, landed)
+        self.slabs |= {(i, j, 2 * k + d) for i, j, k in landed for d in (0, 1)}
+        rob.pickup = target_home
+        stepped = False
+        if rob.real_mode and idx is not None:
+            on, walk_on = self.step_on(rob, self.world_for(rob.rid), landed)
+            if on is not None and walk_on is not None:
+                stepped, walk = True, walk_on
+                for st in on:
+                    self.emit(rob, "step_on", st.action.name, st.action.duration_s, st.stance, idx)
+        for st in walk or ():
+            self.emit(rob, "return", st.action.name, st.action.duration_s, st.stance, idx)
+        own = self.events[n0:]
+        moves = (
+            PICKUP_MOVES + PLACE_MOVES + sum(e.kind in ("walk", "step_on", "return") for e in own)
+        )
+        n_back = sum(e.kind in ("step_on", "return") for e in own)
+        self.placements.append(Placement(
+            idx, name, rob.rid, choice.family.name, landed, moves, len(choice.walk), n_back,
+            stepped, start, self.clock,
+        ))  # fmt: skip
+        return True
+
+    def select(
+        self, rob: _Robot, support: bool, name: str, cells: Sequence[Cell], orientation: int,
+        home: Stance,
+    ) -> tuple[PlacementChoice, tuple[Step, ...]] | str:  # fmt: skip
+        """``choose_placement`` behind Algorithm 3's there-and-back gate: a choice whose
+        arrival stance has no walk home once the block is down is retried with that stance's
+        stripes barred (up to GATE_RETRIES times). The choice and the walk home, or why not."""
+        base = self.s.placement or PlacementSettings()
+        settings = replace(base, drop_heights=PLATE_DROP_HEIGHTS) if support else base
+        real = self.world_for(rob.rid)
+        barred: set[tuple[int, int, int]] = set()
+        reason = ""
+        for _ in range(GATE_RETRIES + 1):
+            world = World(real.slabs | barred) if barred else real
+            choice = None
+            for q in range(symmetry_period(name)):  # the feed presents what Eq. 4.1 asks for
+                choice = choose_placement(
+                    world, rob.stance, cells, orientation, (orientation + q) % 4,
+                    block_name=name, settings=settings,
+                )  # fmt: skip
+                if choice.status == "placed":
+                    break
+            if choice is None or choice.status != "placed" or choice.stance is None:
+                return reason or (choice.reason if choice else "no orientation")
+            landed = {(i, j, 2 * k + d) for i, j, k in choice.landing_cells for d in (0, 1)}
+            after = World(real.slabs | landed)
+            walk = walk_to(after, choice.stance, home, self.s.plan_settings)
+            if walk is not None:
+                return choice, walk
+            reason = "no placement stance with a walk back to the stock stripe"
+            barred |= {(i, j, f.h + d) for f in choice.stance.feet for i, j in f.stripe()
+                       for d in range(STANCE_HEADROOM_HALF_VOXELS)}  # fmt: skip
+        return reason
+
+    def step_on(self, rob: _Robot, world: World, cells: Sequence[Cell]
+                ) -> tuple[tuple[Step, ...] | None, tuple[Step, ...] | None]:  # fmt: skip
+        """§5.1.2's real mode: a walk onto a tread of the placed block and a walk home from it,
+        both found, or (None, None)."""
+        base = self.s.plan_settings or PlanSettings()
+        short = replace(base, node_budget=STEP_ON_NODE_BUDGET)
+        for tread in _tread_goals(cells):
+            if not world.stripe_legal(tread.stripe(), tread.h):
+                continue
+            on = plan(world, rob.stance, Goal(tread), None, short)
+            if on.status != "found":
+                continue
+            end = on.path[-1].stance if on.path else rob.stance
+            steps = walk_to(world, end, rob.pickup, self.s.plan_settings)
+            if steps is not None:
+                return on.path, steps
+        return None, None
+
+    def raise_pad(self, rob: _Robot, k_target: int) -> None:
+        """Climb plates onto the robot's pad until its top is at course ``k_target``."""
+        for _ in range(max(0, k_target - rob.pickup.feet[0].h // HALF_VOXELS_PER_VOXEL)):
+            raised = _raised(rob.pickup, HALF_VOXELS_PER_VOXEL)
+            if not self.cycle(rob, None, CLIMB_PLATE, pad_cells(raised), 0, home=raised):
+                return
+
+
+def build_structure(
+    blocks: Sequence[BlockPlacement], robots: int = 1, settings: BuildSettings | None = None
+) -> BuildResult:
+    """Build ``blocks`` with ``robots`` robots taking turns (module docstring); every block is
+    placed or reported in ``failed``, never raised."""
+    t0 = time.perf_counter()
+    s = settings or BuildSettings()
+    if robots < 1:
+        raise ValueError(f"a build needs at least one robot, not {robots}")
+    base = auto_order(blocks) if s.order == "auto" else list(range(len(blocks)))
+    order = [base[i] for i in stagger_order([blocks[i] for i in base])] if s.stagger_pass else base
+    ex = _Executor(blocks, robots, s)
+    starts = tuple(r.stance for r in ex.robots)
+    for turn, idx in enumerate(order):
+        rob = ex.robots[turn % robots]
+        b = blocks[idx]
+        cells = cells_of(b)
+        if s.climb_column:
+            ex.raise_pad(rob, min(c[2] for c in cells))
+        if catalog_block(b.block).n_cells != len(cells):  # pragma: no cover - catalog invariant
+            raise ValueError(f"block {idx} is not a catalog block")
+        ex.cycle(rob, idx, b.block, cells, b.yaw_quarter_turns)
+    done = sum(p.block is not None for p in ex.placements)
+    moves = sum(p.moves for p in ex.placements)
+    return BuildResult(
+        tuple(ex.events), tuple(ex.placements), tuple(ex.failed), tuple(order), starts, moves,
+        done, len(ex.placements) - done, ex.clock, time.perf_counter() - t0,
+        moves / done if done else 0.0, ex.clock / done if done else 0.0,
+    )  # fmt: skip

@@ -1,0 +1,169 @@
+"""The building-sequence executor (§4.6, §5.1.2): the stagger pass, a 4³ solid cube by one and by
+two robots, an infeasible block reported while the rest is built, and real mode (step-on)."""
+
+from __future__ import annotations
+
+import random
+from functools import cache
+
+import pytest
+
+from proto.messages import BlockPlacement
+from services.twin.build import (
+    PICKUP_S,
+    PLACE_S,
+    BuildResult,
+    BuildSettings,
+    build_structure,
+    same_place,
+)
+from services.twin.stagger import (
+    auto_order,
+    cells_of,
+    overhang_floor,
+    providers,
+    solid_cube_blocks,
+    stagger_order,
+)
+from services.twin.stance import legal_stance
+from services.twin.world import World
+
+# -- the stagger pass ------------------------------------------------------------------------
+
+
+def staggered_wall() -> list[BlockPlacement]:
+    """A wall along x: a course of 2x2s on the ground, staggered 2x2x2-o1 blocks standing on it
+    whose top course overhangs by one cell, and a 2x2 course closing the top."""
+    blocks = [BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(i, 0, 0)) for i in (0, 2, 4)]
+    blocks += [
+        BlockPlacement(block="2x2x2-o1", yaw_quarter_turns=0, anchor=(0, 0, 1)),
+        BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(2, 0, 1)),
+        BlockPlacement(block="2x2x2-o1", yaw_quarter_turns=0, anchor=(4, 0, 1)),
+    ]
+    return blocks
+
+
+def test_a_staggered_block_overhangs_onto_its_provider() -> None:
+    wall = staggered_wall()
+    assert overhang_floor(wall[3]) == [(2, 0, 1), (2, 1, 1)]
+    assert providers(wall)[3] == {4}  # the 2x2 at (2, 0, 1) holds the floor under the overhang
+    assert providers(wall)[4] == set() and providers(wall)[0] == set()
+
+
+def test_a_valid_order_is_left_unchanged() -> None:
+    wall = staggered_wall()
+    valid = [0, 1, 2, 4, 3, 5]
+    blocks = [wall[i] for i in valid]
+    assert stagger_order(blocks) == list(range(len(blocks)))
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_no_block_is_placed_before_its_provider(seed: int) -> None:
+    wall = staggered_wall()
+    random.Random(seed).shuffle(wall)
+    order = stagger_order(wall)
+    assert sorted(order) == list(range(len(wall)))
+    position = {idx: n for n, idx in enumerate(order)}
+    for idx, deps in enumerate(providers(wall)):
+        assert all(position[p] < position[idx] for p in deps)
+    # Stable: a block with no providers keeps its place relative to the others like it.
+    free = [i for i in order if not providers(wall)[i]]
+    assert free == sorted(free)
+
+
+def test_cube_order_is_by_height_then_across_the_layer() -> None:
+    cube = solid_cube_blocks(4)
+    assert len(cube) == 16 and {b.block for b in cube} == {"2x2"}
+    heights = [min(c[2] for c in cells_of(b)) for b in cube]
+    assert heights == sorted(heights)
+    assert auto_order(cube) == list(range(16))
+    assert len({c for b in cube for c in cells_of(b)}) == 64
+    with pytest.raises(ValueError):
+        solid_cube_blocks(3)
+
+
+# -- the executor ----------------------------------------------------------------------------
+
+
+@cache
+def cube(robots: int = 1, real: bool = False) -> BuildResult:
+    return build_structure(solid_cube_blocks(4), robots, BuildSettings(real_mode=real))
+
+
+def replay_is_legal(result: BuildResult) -> None:
+    """The clock runs forward without overlaps, and every stance of the timeline is legal in
+    the world as built at that moment."""
+    slabs: set[tuple[int, int, int]] = set()
+    world = World(frozenset())
+    clock = 0.0
+    for e in result.events:
+        assert e.time_s == pytest.approx(clock) and e.duration_s > 0
+        clock = e.time_s + e.duration_s
+        if e.cells:
+            assert all(world.is_free(c) for c in e.cells)
+            slabs |= {(i, j, 2 * k + d) for i, j, k in e.cells for d in (0, 1)}
+            world = World(frozenset(slabs))
+        assert legal_stance(world, e.stance), (e.kind, e.action, e.stance)
+    assert clock == pytest.approx(result.sim_time_s)
+
+
+def test_a_4_cube_is_built_by_one_robot() -> None:
+    blocks = solid_cube_blocks(4)
+    result = cube()
+    assert result.failed == () and result.placements_done == 16
+    placed = {p.block: p.cells for p in result.placements if p.block is not None}
+    assert placed == {i: tuple(sorted(cells_of(b))) for i, b in enumerate(blocks)}
+    replay_is_legal(result)
+    assert result.total_moves == sum(p.moves for p in result.placements)
+    assert result.total_moves == sum(1 for e in result.events)  # a move per event
+    assert result.sim_time_s == pytest.approx(9.0 * result.total_moves)
+    assert result.moves_per_placement == pytest.approx(result.total_moves / 16)
+    kinds = [e.kind for e in result.events]
+    assert kinds.count("pickup") == kinds.count("place") + kinds.count("support")
+    assert PICKUP_S == PLACE_S == 9.0
+    # Every pickup happens on the stock pad, facing the structure (the pad only rises).
+    start = result.start_stances[0]
+    pad = {c for f in start.feet for c in f.stripe()}
+    for e in result.events:
+        if e.kind == "pickup":
+            assert e.stance.heading == start.heading
+            assert {c for f in e.stance.feet for c in f.stripe()} == pad
+    assert same_place(result.start_stances[0], start)
+
+
+def test_two_robots_take_turns() -> None:
+    result = cube(robots=2)
+    assert result.failed == () and result.placements_done == 16
+    assert {e.robot for e in result.events} == {0, 1}
+    assert [p.robot for p in result.placements if p.block is not None] == [i % 2 for i in range(16)]
+    replay_is_legal(result)  # one clock: events never overlap in time
+    starts = result.start_stances
+    assert starts[0].heading != starts[1].heading  # pads on opposite faces
+
+
+def test_an_infeasible_block_is_reported_and_the_rest_built() -> None:
+    """A block floating three voxels up (nothing under it) and one whose cells an earlier block
+    already fills: both reported with a reason, the blocks around them still built."""
+    blocks = [
+        BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(0, 0, 0)),
+        BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(4, 0, 3)),
+        BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(0, 0, 0)),
+        BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(2, 0, 0)),
+    ]
+    result = build_structure(blocks, settings=BuildSettings(climb_column=False))
+    assert [f.block for f in result.failed] == [1, 2]
+    assert "occupied" in result.failed[1].reason and result.failed[0].reason
+    assert [p.block for p in result.placements] == [0, 3] and result.placements_done == 2
+    replay_is_legal(result)
+
+
+def test_real_mode_steps_on_and_builds_the_same_cube() -> None:
+    """§5.1.2: the same structure, the step-on premium paid in walking (moves and time) only."""
+    ideal, real = cube(), cube(real=True)
+    assert real.failed == () and real.placements_done == 16
+    assert {p.cells for p in real.placements} == {p.cells for p in ideal.placements}
+    assert any(e.kind == "step_on" for e in real.events)
+    assert any(p.stepped_on for p in real.placements)
+    replay_is_legal(real)
+    assert real.total_moves >= ideal.total_moves
+    assert real.sim_time_s >= ideal.sim_time_s
