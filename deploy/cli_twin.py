@@ -14,12 +14,16 @@ from deploy.cli_common import CliError, add_command, add_common, emit, site_clie
 from deploy.cli_voxel import voxelise_request
 from deploy.pictures import contact_sheet
 from proto import codec
-from proto.messages import Empty
+from proto.messages import Empty, Progress
+from proto.planner import PLAN, PlanRequest
 from proto.twin import (
+    BUILD,
     CATALOG,
     FK,
     IK,
     PATH,
+    BuildReply,
+    BuildRequest,
     FkRequest,
     FootState,
     IkRequest,
@@ -160,6 +164,84 @@ def cmd_path(args: argparse.Namespace) -> None:
     emit(args, result, human)
 
 
+BUILD_STAGES: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0)
+"""Fractions of the simulated build time the build picture shows."""
+
+
+def save_build_picture(reply: BuildReply, path: Path) -> Path:
+    """The structure at a few points of the simulated clock, with each robot's feet (teal)."""
+    items: list[tuple[Any, str, Any]] = []
+    end = max(reply.sim_time_s, 1e-9)
+    for fraction in BUILD_STAGES:
+        t = fraction * end
+        placed = [e.cells for e in reply.events if e.time_s <= t and len(e.cells)]
+        built = np.concatenate(placed) if placed else np.zeros((0, 3), dtype=np.int32)
+        feet: list[tuple[int, int, int]] = []
+        last: dict[int, Any] = {}
+        for e in reply.events:
+            if e.time_s <= t:
+                last[e.robot] = e.stance
+        for stance in last.values():
+            for f in stance.feet:
+                lx, ly = LEFT[f.yaw_quarter_turns]
+                k = f.h_half_voxels // 2
+                feet += [(f.i, f.j, k), (f.i + lx, f.j + ly, k)]
+        foot_cells = np.array(sorted(set(feet)), dtype=np.int64).reshape(-1, 3)
+        shown = np.concatenate([built.astype(np.int64), foot_cells])
+        colours = np.concatenate(
+            [np.tile(WORLD_RGB, (len(built), 1)), np.tile(FOOT_RGB, (len(foot_cells), 1))]
+        )
+        minutes = t / 60.0
+        items.append((shown, f"{minutes:.0f} min: {len(built)} cells", colours))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    contact_sheet(items, columns=len(items)).save(path, "PNG")
+    return path
+
+
+def cmd_build(args: argparse.Namespace) -> None:
+    with site_client(args) as client:
+        if args.cube is not None:
+            request = BuildRequest(
+                name=f"cube-{args.cube}", cube_edge=args.cube, robots=args.robots,
+                real_mode=args.real_mode,
+            )  # fmt: skip
+        else:
+            if args.target is None:
+                raise CliError("give a TARGET (planned first with the search) or --cube N")
+            voxels = client.call(VOXELISE, voxelise_request(args.target, None, None, None))
+            plan = client.run_job(
+                PLAN,
+                PlanRequest(target=voxels.grid, name=Path(args.target).stem, strategy="search"),
+                timeout_s=args.job_timeout,
+            )
+            request = BuildRequest(
+                name=Path(args.target).stem, blocks=plan.structure.blocks, robots=args.robots,
+                real_mode=args.real_mode,
+            )  # fmt: skip
+
+        def on_progress(p: Progress) -> None:
+            if not args.json:
+                print(f"  {p.stage}: {p.message}", flush=True)
+
+        reply = client.run_job(BUILD, request, timeout_s=args.job_timeout, on_progress=on_progress)
+    minutes = reply.sim_time_s / 60.0
+    human = (
+        f"{reply.name}: {reply.placements_done} of {reply.blocks} blocks placed "
+        f"({len(reply.failed)} failed, {reply.supports_placed} climb plates) by {args.robots} "
+        f"robot(s); {reply.total_moves} moves, {reply.moves_per_placement:.1f} per placement, "
+        f"simulated {minutes:.1f} min ({reply.sim_s_per_placement:.1f} s per placement); "
+        f"planned in {reply.planning_wall_s:.1f} s"
+    )
+    human += "".join(f"\n  failed: {f}" for f in reply.failed[:10])
+    result: dict[str, Any] = json.loads(reply.model_dump_json(exclude={"events"}))
+    result["events"] = len(reply.events)
+    if args.out is not None:
+        picture = save_build_picture(reply, args.out / f"{reply.name}.build.png")
+        result["files"] = {"picture": str(picture)}
+        human += f"\n  wrote {picture}"
+    emit(args, result, human)
+
+
 def add_commands(subs: Any) -> None:
     p = add_command(
         subs,
@@ -212,3 +294,18 @@ def add_commands(subs: Any) -> None:
     q.add_argument("--goal", required=True, help="I,J of the goal stripe's cell")
     q.add_argument("--carrying", action="store_true", help="carry a block (50,000-node budget)")
     q.add_argument("--out", type=Path, default=None, help="write a picture of the path")
+    q = add_command(
+        tsubs,
+        "build",
+        "one structure's build by robots taking turns (§4.6), on a simulated clock: a planned "
+        "target or a solid cube of 2x2 blocks (Fig. 6.9)",
+        "latticetwin twin build --cube 4 --out out/",
+        cmd_build,
+    )
+    add_common(q)
+    q.add_argument("target", nargs="?", default=None, help="a structure name or mesh to plan")
+    q.add_argument("--cube", type=int, default=None, help="build a solid cube of this edge")
+    q.add_argument("--robots", type=int, default=1, help="robots taking turns (1-4)")
+    q.add_argument("--real-mode", action="store_true", help="step back onto each placed block")
+    q.add_argument("--job-timeout", type=float, default=3600.0, help="how long to wait, s")
+    q.add_argument("--out", type=Path, default=None, help="write a picture of the build")

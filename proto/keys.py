@@ -68,6 +68,11 @@ def evt(site: str, service: str, *topic: str) -> str:
     return f"{_base(site)}/{chunk(service, 'service')}/evt/{tail}"
 
 
+def evt_any(site: str, service: str, *topic: str) -> str:
+    """Every publication under ``evt/{topic...}``, one chunk deeper (e.g. every robot)."""
+    return f"{evt(site, service, *topic)}/*"
+
+
 def alive(site: str, service: str, instance: str) -> str:
     """The liveliness token of one service instance."""
     return f"{_base(site)}/{ALIVE}/{chunk(service, 'service')}/{chunk(instance, 'instance')}"

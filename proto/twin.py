@@ -13,8 +13,8 @@ from typing import Final, Literal
 
 from pydantic import Field
 
-from proto.messages import Array, Empty, Message, Vec3
-from proto.procedures import Procedure
+from proto.messages import Array, BlockPlacement, Empty, Message, Vec3
+from proto.procedures import JobProcedure, Procedure
 
 
 class FkRequest(Message):
@@ -160,8 +160,60 @@ class PathReply(Message):
     reason: str
 
 
+class BuildRequest(Message):
+    """Build one structure with robots taking turns (§4.6): ``blocks`` in build order (the
+    planner's sequence, executed unchanged but for the stagger pass), or a solid cube of 2x2
+    blocks of edge ``cube_edge`` (Fig. 6.9). real_mode: step back onto each placed block
+    (§5.1.2). A job; its robot states are published on ``lt/{site}/@v1/twin/evt/robots/{i}``."""
+
+    name: str = "structure"
+    blocks: list[BlockPlacement] = Field(default_factory=list)
+    cube_edge: int | None = Field(default=None, ge=2, le=16)
+    robots: int = Field(default=1, ge=1, le=4)
+    real_mode: bool = False
+    order: Literal["given", "auto"] = "given"
+
+
+class RobotEvent(Message):
+    """One entry of a build's timeline: what a robot did, when (simulated seconds from the
+    build's start), and the stance it was left in; block: the index in the sequence (None for
+    a climb plate); cells: the cells it placed, if it placed."""
+
+    time_s: float
+    duration_s: float
+    robot: int
+    kind: str
+    action: str
+    stance: StanceState
+    block: int | None
+    cells: Array
+
+
+class BuildReply(Message):
+    """What the build did: blocks placed and failed (each with its reason), moves, the
+    simulated clock, planning time, and the timeline."""
+
+    name: str
+    blocks: int
+    placements_done: int
+    supports_placed: int
+    failed: list[str]
+    total_moves: int
+    moves_per_placement: float
+    sim_time_s: float
+    sim_s_per_placement: float
+    planning_wall_s: float
+    moves_per_block: list[int]
+    events: list[RobotEvent]
+
+
 SERVICE: Final[str] = "twin"
 FK: Final = Procedure(SERVICE, "fk", FkRequest, FkReply)
 IK: Final = Procedure(SERVICE, "ik", IkRequest, IkReply)
 CATALOG: Final = Procedure(SERVICE, "catalog", Empty, CatalogReply)
 PATH: Final = Procedure(SERVICE, "path", PathRequest, PathReply)
+BUILD: Final = JobProcedure(SERVICE, "build", BuildRequest, BuildReply)
+"""A job: answers ``JobSubmitted`` at once, publishes progress and robot states, stores the
+``BuildReply``."""
+ROBOT_TOPIC: Final[str] = "robots"
+"""Event topic of the build's robot states: ``evt(site, "twin", "robots", robot)``."""

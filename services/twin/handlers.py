@@ -4,14 +4,18 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 
 import numpy as np
 
+from proto.catalog import BlockNameError, placement_cells
 from proto.errors import ServiceError
 from proto.lattice import PITCH_M
-from proto.messages import Empty
+from proto.messages import BlockPlacement, Empty
 from proto.twin import (
     ActionInfo,
+    BuildReply,
+    BuildRequest,
     CatalogReply,
     ClipValidation,
     FkReply,
@@ -23,16 +27,21 @@ from proto.twin import (
     PathRequest,
     PathStep,
     PlacementFamilyInfo,
+    RobotEvent,
     StanceState,
 )
+from services.twin.build import BuildSettings, build_structure
 from services.twin.clip_validation import ValidationReport
 from services.twin.clips import ClipLibrary
 from services.twin.families import FAMILIES
 from services.twin.kinematics import fk, flat_pose, ik
 from services.twin.locomotion import ACTIONS, FAMILY_COUNTS
 from services.twin.robot import default_robot, model_hash
+from services.twin.stagger import solid_cube_blocks
 from services.twin.stance import CarriedBlock, Goal, plan
 from services.twin.world import Foot, Stance, World
+
+ProgressFn = Callable[[str, float, str], None]
 
 MAX_WORLD_CELLS = 200_000
 """Largest world ``path`` takes, occupied cells (a 16^3 patch is 4,096; a village a few 10k)."""
@@ -172,4 +181,62 @@ def handle_path(request: PathRequest) -> PathReply:
         expanded=result.expanded,
         seconds=result.elapsed_s,
         reason=result.reason,
+    )
+
+
+def build_blocks(request: BuildRequest) -> list[BlockPlacement]:
+    """The request's sequence, or its solid cube of 2x2 blocks."""
+    if request.cube_edge is not None:
+        if request.blocks:
+            raise BadTwinRequestError("give blocks or cube_edge, not both", "cube_edge")
+        if request.cube_edge % 2:
+            raise BadTwinRequestError("a cube of 2x2 blocks needs an even edge", "cube_edge")
+        return solid_cube_blocks(request.cube_edge)
+    if not request.blocks:
+        raise BadTwinRequestError("nothing to build: give blocks or cube_edge", "blocks")
+    for k, b in enumerate(request.blocks):
+        try:
+            placement_cells(b.block, b.yaw_quarter_turns, b.anchor)
+        except BlockNameError as exc:
+            raise BadTwinRequestError(str(exc), f"blocks.{k}.block") from exc
+    return list(request.blocks)
+
+
+def handle_build(request: BuildRequest, progress: ProgressFn) -> BuildReply:
+    """Plan and simulate the build (``services.twin.build``); one solve at a time."""
+    blocks = build_blocks(request)
+    progress("build", 0.05, f"{len(blocks)} blocks, {request.robots} robot(s)")
+    with ROBOT_LOCK:
+        result = build_structure(
+            blocks,
+            robots=request.robots,
+            settings=BuildSettings(order=request.order, real_mode=request.real_mode),
+        )
+    progress("build", 0.95, f"{result.placements_done} of {len(blocks)} placed")
+    per_block = [p.moves for p in result.placements if p.block is not None]
+    return BuildReply(
+        name=request.name,
+        blocks=len(blocks),
+        placements_done=result.placements_done,
+        supports_placed=result.supports_placed,
+        failed=[f"block {f.block} ({f.name}), robot {f.robot}: {f.reason}" for f in result.failed],
+        total_moves=result.total_moves,
+        moves_per_placement=result.moves_per_placement,
+        sim_time_s=result.sim_time_s,
+        sim_s_per_placement=result.sim_s_per_placement,
+        planning_wall_s=result.planning_wall_s,
+        moves_per_block=per_block,
+        events=[
+            RobotEvent(
+                time_s=e.time_s,
+                duration_s=e.duration_s,
+                robot=e.robot,
+                kind=e.kind,
+                action=e.action,
+                stance=_state(e.stance),
+                block=e.block,
+                cells=np.asarray(e.cells, dtype=np.int32).reshape(-1, 3),
+            )
+            for e in result.events
+        ],
     )

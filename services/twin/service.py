@@ -1,6 +1,8 @@
 """The twin on the bus: the only file of this service that touches the transport.
 
-``fk``, ``ik`` and ``path`` answer in milliseconds. ``catalog`` reports the compiled clip
+``fk``, ``ik`` and ``path`` answer in milliseconds; ``build`` is a job that plans and
+simulates one structure's build and then plays its timeline, publishing every robot state on
+``lt/{site}/@v1/twin/evt/robots/{robot}``. ``catalog`` reports the compiled clip
 library of §4.3 and its validation: the library is compiled on the first call (about 20 s)
 and cached under ``<data-dir>/twin/clips`` by a hash of the model, so later calls and
 restarts load it in milliseconds.
@@ -13,13 +15,35 @@ import threading
 from pathlib import Path
 from typing import Final
 
+import zenoh
+
+from proto import codec, keys
 from proto.bus import BusConfig, ServiceRuntime
+from proto.jobs import ProgressSink
 from proto.messages import Empty
-from proto.twin import CATALOG, FK, IK, PATH, SERVICE, CatalogReply
+from proto.twin import (
+    BUILD,
+    CATALOG,
+    FK,
+    IK,
+    PATH,
+    ROBOT_TOPIC,
+    SERVICE,
+    BuildReply,
+    BuildRequest,
+    CatalogReply,
+)
 from services.twin.clip_cache import load_or_compile
 from services.twin.clip_validation import ValidationReport, validate
 from services.twin.clips import ClipLibrary
-from services.twin.handlers import ROBOT_LOCK, handle_catalog, handle_fk, handle_ik, handle_path
+from services.twin.handlers import (
+    ROBOT_LOCK,
+    handle_build,
+    handle_catalog,
+    handle_fk,
+    handle_ik,
+    handle_path,
+)
 
 CLIP_DIR: Final[str] = "clips"
 """Folder of the clip cache under the twin's data folder."""
@@ -52,8 +76,22 @@ def build(
     def catalog(request: Empty) -> CatalogReply:
         return handle_catalog(request, *library())
 
+    def build_job(request: BuildRequest, sink: ProgressSink) -> BuildReply:
+        reply = handle_build(request, sink)
+        session = runtime.session
+        if session is not None:  # play the timeline: every robot state on its event key
+            encoding = zenoh.Encoding(codec.MSGPACK)
+            try:
+                for event in reply.events:
+                    key = keys.evt(runtime.site, SERVICE, ROBOT_TOPIC, str(event.robot))
+                    session.put(key, codec.encode(event), encoding=encoding)
+            except zenoh.ZError:  # a closing session must not fail the stored result
+                pass
+        return reply
+
     runtime.serve(FK, handle_fk)
     runtime.serve(IK, handle_ik)
     runtime.serve(CATALOG, catalog)
     runtime.serve(PATH, handle_path)
+    runtime.serve_job(BUILD, build_job)
     return runtime

@@ -27,6 +27,7 @@ COMMANDS = [
     ["twin", "ik"],
     ["twin", "catalog"],
     ["twin", "path"],
+    ["twin", "build"],
     ["demo"],
 ]
 

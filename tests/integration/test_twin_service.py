@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -11,9 +12,10 @@ import pytest
 
 from deploy.cli import main as cli_main
 from deploy.site import Site
+from proto import codec, keys
 from proto.client import connect
 from proto.errors import RemoteError
-from proto.twin import FK, IK, FkRequest, IkRequest
+from proto.twin import FK, IK, ROBOT_TOPIC, FkRequest, IkRequest, RobotEvent
 from tests.support import free_port
 
 pytestmark = pytest.mark.integration
@@ -73,4 +75,32 @@ def test_path_on_the_floor_and_a_picture(
     assert cli_main(argv) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["status"] == "found" and len(result["steps"]) >= 4
+    assert Path(result["files"]["picture"]).stat().st_size > 1000
+
+
+def test_build_job_places_a_cube_and_publishes_robot_states(
+    site: Site, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`build` is a job: the 4^3 cube of Fig. 6.9 by one robot, its timeline played on the
+    robots' event key while another tool listens."""
+    seen: list[RobotEvent] = []
+    with connect(site=SITE, endpoint=site.endpoint, timeout_s=60) as client:
+        key = keys.evt_any(SITE, "twin", ROBOT_TOPIC)
+        sub = client.session.declare_subscriber(
+            key, lambda s: seen.append(codec.decode(s.payload.to_bytes(), RobotEvent))
+        )
+        try:
+            common = ["--site", SITE, "--connect", site.endpoint, "--json"]
+            argv = ["twin", "build", "--cube", "4", "--out", str(tmp_path), *common]
+            assert cli_main(argv) == 0
+            result = json.loads(capsys.readouterr().out)
+            deadline = time.monotonic() + 10
+            while len(seen) < result["events"] and time.monotonic() < deadline:
+                time.sleep(0.05)
+        finally:
+            sub.undeclare()
+    assert result["placements_done"] == result["blocks"] == 16 and not result["failed"]
+    assert result["sim_time_s"] > 0 and result["total_moves"] >= 16
+    assert len(seen) == result["events"]
+    assert [e.time_s for e in seen] == sorted(e.time_s for e in seen)
     assert Path(result["files"]["picture"]).stat().st_size > 1000

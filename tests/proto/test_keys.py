@@ -10,6 +10,7 @@ from proto import keys
 def test_layout() -> None:
     assert keys.rpc("s1", "voxeliser", "voxelise") == "lt/s1/@v1/voxeliser/rpc/voxelise"
     assert keys.evt("s1", "twin", "robot", "r1") == "lt/s1/@v1/twin/evt/robot/r1"
+    assert keys.evt_any("s1", "twin", "robots") == "lt/s1/@v1/twin/evt/robots/*"
     assert keys.alive("s1", "planner", "h-1") == "lt/s1/@v1/@alive/planner/h-1"
     assert keys.alive_all("s1") == "lt/s1/@v1/@alive/**"
     assert keys.job("s1", "abc", "progress") == "lt/s1/@v1/jobs/abc/progress"

@@ -67,6 +67,8 @@ from proto.stability import (
 )
 from proto.twin import (
     ActionInfo,
+    BuildReply,
+    BuildRequest,
     CatalogReply,
     ClipValidation,
     FkReply,
@@ -78,6 +80,7 @@ from proto.twin import (
     PathRequest,
     PathStep,
     PlacementFamilyInfo,
+    RobotEvent,
     StanceState,
 )
 from proto.voxeliser import (
@@ -190,6 +193,10 @@ FAMILY = PlacementFamilyInfo(
     name="side_left", style="side_left", swing_deg=-90.0, delta_quarter_turns=3, rank=0,
     drop_heights_voxels=[0, 1, 2],
 )  # fmt: skip
+ROBOT_EVENT = RobotEvent(
+    time_s=9.0, duration_s=9.0, robot=0, kind="place", action="side_left", stance=STANCE,
+    block=0, cells=np.array([[0, 0, 0], [1, 0, 0]], dtype=np.int32),
+)  # fmt: skip
 VALIDATION = ClipValidation(
     runs=8, runs_passed=8, actions=1, clips=2, keyframes_checked=176, worst_error_mm=0.001,
     branch_jumps=0, failures=[],
@@ -258,6 +265,22 @@ EXAMPLES: dict[type[Message], Message] = {
         compile_s=0.5,
         from_cache=False,
         validation=VALIDATION,
+    ),
+    BuildRequest: BuildRequest(name="cube", cube_edge=4, robots=2, real_mode=True),
+    RobotEvent: ROBOT_EVENT,
+    BuildReply: BuildReply(
+        name="cube",
+        blocks=16,
+        placements_done=16,
+        supports_placed=3,
+        failed=[],
+        total_moves=364,
+        moves_per_placement=22.8,
+        sim_time_s=3276.0,
+        sim_s_per_placement=204.8,
+        planning_wall_s=1.6,
+        moves_per_block=[20] * 16,
+        events=[ROBOT_EVENT],
     ),
     FootState: FOOT,
     StanceState: STANCE,
