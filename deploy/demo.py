@@ -15,7 +15,7 @@ Each stage is a client of the bus and adds one section to ``report.html``:
 5. target evolution (§3.4): a one-course cantilever and a portal with a short leg detected,
    probed, grown and built by the ``evolve`` job, coverage graded on the original;
 6. the twin (Chapter 4): the locomotion catalog, its compiled clip library and validation, and
-   a stance path up a staircase planned in one search.
+   a stance path up a staircase planned in one search, and the build job on a 4³ cube.
 
 Later stages join here as they land, so the demo always shows the whole system as it is.
 """
@@ -39,7 +39,7 @@ from tqdm import tqdm
 from deploy.cli_evolver import evolve_summary, save_evolve_picture
 from deploy.cli_planner import plan_summary, save_plan_picture
 from deploy.cli_stability import analyse_structure, unstable_voxels, verdict_cells
-from deploy.cli_twin import save_path_picture
+from deploy.cli_twin import save_build_picture, save_path_picture
 from deploy.cli_voxel import voxelise_summary, write_voxel_outputs
 from deploy.pictures import contact_sheet
 from deploy.site import Site, free_loopback_port
@@ -58,7 +58,15 @@ from proto.stability import (
     SolveSettings,
     StructureInput,
 )
-from proto.twin import CATALOG, PATH, FootState, PathRequest, StanceState
+from proto.twin import (
+    BUILD,
+    CATALOG,
+    PATH,
+    BuildRequest,
+    FootState,
+    PathRequest,
+    StanceState,
+)
 from proto.voxeliser import STRUCTURES, VOXELISE, VoxeliseReply, VoxeliseRequest
 from services.stability.examples import STAIR_BLOCK, STAIR_STEPS, staircase, staircase_robot
 
@@ -336,6 +344,9 @@ def evolve_stage(client: Client, out: Path) -> dict[str, Any]:
 
 # -- stage 6: the twin -----------------------------------------------------------------------
 
+TWIN_CUBE_EDGE: Final[int] = 4
+"""Edge of the solid cube of 2x2 blocks the demo's robot builds (Fig. 6.9's smallest)."""
+
 TWIN_STAIR_COURSES: Final[int] = 6
 """Courses of the staircase the demo's robot climbs (Figure 4.4 climbs twelve)."""
 
@@ -366,6 +377,10 @@ def twin_stage(client: Client, out: Path) -> dict[str, Any]:
     goal = FootState(i=top, j=1, h_half_voxels=2 * TWIN_STAIR_COURSES, yaw_quarter_turns=0)
     path = client.call(PATH, PathRequest(cells=cells.astype(np.int32), start=start, goal=goal))
     picture = save_path_picture(cells, path, out / "twin-path.png")
+    build = client.run_job(
+        BUILD, BuildRequest(name="cube-4", cube_edge=TWIN_CUBE_EDGE), timeout_s=PLAN_JOB_TIMEOUT_S
+    )
+    build_picture = save_build_picture(build, out / "twin-build.png")
     v = catalog.validation
     return {
         "twin": {
@@ -385,6 +400,15 @@ def twin_stage(client: Client, out: Path) -> dict[str, Any]:
             "path_ms": path.seconds * 1e3,
             "courses": TWIN_STAIR_COURSES,
             "picture": picture.name,
+            "cube": TWIN_CUBE_EDGE,
+            "cube_placed": build.placements_done,
+            "cube_blocks": build.blocks,
+            "cube_failed": len(build.failed),
+            "cube_moves": build.total_moves,
+            "cube_sim_min": build.sim_time_s / 60.0,
+            "cube_plan_s": build.planning_wall_s,
+            "cube_events": len(build.events),
+            "build_picture": build_picture.name,
         }
     }
 
@@ -658,6 +682,13 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
         f"courses in one search: {html.escape(t['path_status'])}, {t['path_moves']} moves, "
         f"{t['path_expanded']} nodes, {t['path_ms']:.0f} ms. Teal: the foot stripes of every "
         "stance along the path.</p><img src='twin-path.png' width='800'>"
+        f"<p>The build job: a {t['cube']}³ cube of 2x2 blocks by one robot from its stock pad "
+        f"(climb plates raise the pad course by course): {t['cube_placed']} of "
+        f"{t['cube_blocks']} blocks placed, {t['cube_failed']} failed, {t['cube_moves']} moves "
+        f"at 9 s each, {t['cube_sim_min']:.0f} min simulated, planned in "
+        f"{t['cube_plan_s']:.1f} s; {t['cube_events']} robot states played on the robots' "
+        "event key. The thesis's 4³ cube: 18 placements, 2 min 22 s (its clock does not "
+        "charge 9 s for every walking move).</p><img src='twin-build.png' width='960'>"
     )
 
 
@@ -706,7 +737,8 @@ def summary_text(summary: dict[str, Any]) -> str:
     lines.append(
         f"twin: {t['clips']} clips ({t['clips_failed']} failed), validation {t['runs_passed']} of "
         f"{t['runs']} runs, worst {t['worst_error_mm']:.4f} mm; staircase path {t['path_status']}, "
-        f"{t['path_moves']} moves, {t['path_expanded']} nodes"
+        f"{t['path_moves']} moves, {t['path_expanded']} nodes; {t['cube']}^3 cube "
+        f"{t['cube_placed']} of {t['cube_blocks']} placed, {t['cube_moves']} moves"
     )
     lines.append(f"whole run {summary['seconds']:.1f} s; report: {summary['report']}")
     return "\n".join(lines)

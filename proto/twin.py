@@ -160,6 +160,34 @@ class PathReply(Message):
     reason: str
 
 
+class PlaceRequest(Message):
+    """Place one block (§4.5): walk from ``start`` carrying it, at world yaw
+    ``carried_quarter_turns``, and drop it onto its seat, on a world of occupied cells."""
+
+    cells: Array
+    start: StanceState
+    block: BlockPlacement
+    carried_quarter_turns: int = Field(default=0, ge=0, le=3)
+
+
+class PlaceReply(Message):
+    """The first family, in preference order, that validates; or why none does (every
+    rejected candidate's reason, in try order)."""
+
+    status: Literal["placed", "infeasible"]
+    reason: str
+    family: str | None
+    stance: StanceState | None
+    drop_height_voxels: int | None
+    walk: list[str]
+    n_turns: int
+    placed_quarter_turns: int | None
+    landing_cells: Array
+    rejected: list[str]
+    walks_planned: int
+    seconds: float
+
+
 class BuildRequest(Message):
     """Build one structure with robots taking turns (§4.6): ``blocks`` in build order (the
     planner's sequence, executed unchanged but for the stagger pass), or a solid cube of 2x2
@@ -212,6 +240,7 @@ FK: Final = Procedure(SERVICE, "fk", FkRequest, FkReply)
 IK: Final = Procedure(SERVICE, "ik", IkRequest, IkReply)
 CATALOG: Final = Procedure(SERVICE, "catalog", Empty, CatalogReply)
 PATH: Final = Procedure(SERVICE, "path", PathRequest, PathReply)
+PLACE: Final = Procedure(SERVICE, "place", PlaceRequest, PlaceReply)
 BUILD: Final = JobProcedure(SERVICE, "build", BuildRequest, BuildReply)
 """A job: answers ``JobSubmitted`` at once, publishes progress and robot states, stores the
 ``BuildReply``."""

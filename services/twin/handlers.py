@@ -27,6 +27,8 @@ from proto.twin import (
     PathRequest,
     PathStep,
     PlacementFamilyInfo,
+    PlaceReply,
+    PlaceRequest,
     RobotEvent,
     StanceState,
 )
@@ -36,6 +38,7 @@ from services.twin.clips import ClipLibrary
 from services.twin.families import FAMILIES
 from services.twin.kinematics import fk, flat_pose, ik
 from services.twin.locomotion import ACTIONS, FAMILY_COUNTS
+from services.twin.placement import choose_placement
 from services.twin.robot import default_robot, model_hash
 from services.twin.stagger import solid_cube_blocks
 from services.twin.stance import CarriedBlock, Goal, plan
@@ -158,20 +161,61 @@ def _state(s: Stance) -> StanceState:
     )
 
 
-def handle_path(request: PathRequest) -> PathReply:
-    cells = np.asarray(request.cells, dtype=np.int64).reshape(-1, 3)
+def _world(cells_wire: np.ndarray) -> World:
+    cells = np.asarray(cells_wire, dtype=np.int64).reshape(-1, 3)
     if len(cells) > MAX_WORLD_CELLS:
         raise BadTwinRequestError(
-            f"the world has {len(cells)} cells; path takes at most {MAX_WORLD_CELLS}", "cells"
+            f"the world has {len(cells)} cells; the twin takes at most {MAX_WORLD_CELLS}", "cells"
         )
     if len(cells) and cells[:, 2].min() < 0:
         raise BadTwinRequestError("cells must have k >= 0 (k = 0 the ground layer)", "cells")
-    world = World.from_cells((int(i), int(j), int(k)) for i, j, k in cells)
-    start = Stance(
-        (_foot(request.start.feet[0]), _foot(request.start.feet[1])),
-        request.start.heading_quarter_turns,
-        request.start.moving,
+    return World.from_cells((int(i), int(j), int(k)) for i, j, k in cells)
+
+
+def _stance(s: StanceState) -> Stance:
+    return Stance((_foot(s.feet[0]), _foot(s.feet[1])), s.heading_quarter_turns, s.moving)
+
+
+def handle_place(request: PlaceRequest) -> PlaceReply:
+    """Walk and gesture for one block: the first family that validates (§4.5, §4.6)."""
+    world = _world(request.cells)
+    b = request.block
+    try:
+        cells = placement_cells(b.block, b.yaw_quarter_turns, b.anchor)
+    except BlockNameError as exc:
+        raise BadTwinRequestError(str(exc), "block.block") from exc
+    with ROBOT_LOCK:
+        choice = choose_placement(
+            world,
+            _stance(request.start),
+            cells,
+            b.yaw_quarter_turns,
+            request.carried_quarter_turns,
+            block_name=b.block,
+            robot=default_robot(),
+        )
+    return PlaceReply(
+        status=choice.status,
+        reason=choice.reason,
+        family=None if choice.family is None else choice.family.name,
+        stance=None if choice.stance is None else _state(choice.stance),
+        drop_height_voxels=choice.drop_height,
+        walk=[s.action.name for s in choice.walk],
+        n_turns=choice.n_turns,
+        placed_quarter_turns=choice.placed_orientation,
+        landing_cells=np.asarray(choice.landing_cells, dtype=np.int32).reshape(-1, 3),
+        rejected=[
+            f"{a.family} drop {a.drop_height} heading {a.heading}: {a.reason}"
+            for a in choice.attempts
+        ],
+        walks_planned=choice.walks_planned,
+        seconds=choice.elapsed_s,
     )
+
+
+def handle_path(request: PathRequest) -> PathReply:
+    world = _world(request.cells)
+    start = _stance(request.start)
     goal = Goal(_foot(request.goal), heading=request.goal_heading_quarter_turns)
     result = plan(world, start, goal, carried=CarriedBlock() if request.carrying else None)
     return PathReply(

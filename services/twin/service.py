@@ -1,6 +1,6 @@
 """The twin on the bus: the only file of this service that touches the transport.
 
-``fk``, ``ik`` and ``path`` answer in milliseconds; ``build`` is a job that plans and
+``fk``, ``ik``, ``path`` and ``place`` answer in milliseconds; ``build`` is a job that plans and
 simulates one structure's build and then plays its timeline, publishing every robot state on
 ``lt/{site}/@v1/twin/evt/robots/{robot}``. ``catalog`` reports the compiled clip
 library of §4.3 and its validation: the library is compiled on the first call (about 20 s)
@@ -27,6 +27,7 @@ from proto.twin import (
     FK,
     IK,
     PATH,
+    PLACE,
     ROBOT_TOPIC,
     SERVICE,
     BuildReply,
@@ -43,6 +44,7 @@ from services.twin.handlers import (
     handle_fk,
     handle_ik,
     handle_path,
+    handle_place,
 )
 
 CLIP_DIR: Final[str] = "clips"
@@ -93,5 +95,6 @@ def build(
     runtime.serve(IK, handle_ik)
     runtime.serve(CATALOG, catalog)
     runtime.serve(PATH, handle_path)
+    runtime.serve(PLACE, handle_place)
     runtime.serve_job(BUILD, build_job)
     return runtime

@@ -15,7 +15,19 @@ from deploy.site import Site
 from proto import codec, keys
 from proto.client import connect
 from proto.errors import RemoteError
-from proto.twin import FK, IK, ROBOT_TOPIC, FkRequest, IkRequest, RobotEvent
+from proto.messages import BlockPlacement
+from proto.twin import (
+    FK,
+    IK,
+    PLACE,
+    ROBOT_TOPIC,
+    FkRequest,
+    FootState,
+    IkRequest,
+    PlaceRequest,
+    RobotEvent,
+    StanceState,
+)
 from tests.support import free_port
 
 pytestmark = pytest.mark.integration
@@ -104,3 +116,23 @@ def test_build_job_places_a_cube_and_publishes_robot_states(
     assert len(seen) == result["events"]
     assert [e.time_s for e in seen] == sorted(e.time_s for e in seen)
     assert Path(result["files"]["picture"]).stat().st_size > 1000
+
+
+def test_place_one_block_on_the_floor_and_refuse_an_occupied_seat(site: Site) -> None:
+    start = StanceState(
+        feet=[
+            FootState(i=0, j=2, h_half_voxels=0, yaw_quarter_turns=0),
+            FootState(i=1, j=2, h_half_voxels=0, yaw_quarter_turns=0),
+        ],
+        heading_quarter_turns=0,
+        moving=0,
+    )
+    block = BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(6, 2, 0))
+    empty = np.zeros((0, 3), dtype=np.int32)
+    with connect(site=SITE, endpoint=site.endpoint, timeout_s=60) as client:
+        placed = client.call(PLACE, PlaceRequest(cells=empty, start=start, block=block))
+        taken = np.array([[6, 2, 0], [7, 2, 0], [6, 3, 0], [7, 3, 0]], dtype=np.int32)
+        refused = client.call(PLACE, PlaceRequest(cells=taken, start=start, block=block))
+    assert placed.status == "placed" and placed.family is not None
+    assert {tuple(c) for c in placed.landing_cells.tolist()} == {tuple(c) for c in taken.tolist()}
+    assert refused.status == "infeasible" and "occupied" in refused.reason
