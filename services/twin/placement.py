@@ -16,8 +16,9 @@ across the heading, one cell apart) whose moving foot is the family's; the drop 
 offered and lands on the full-voxel lattice; IK, warm-started keyframe to keyframe, reaches
 every keyframe with the free foot level; the seat is free; between consecutive keyframes the
 block, the free foot and its gripper sweep only free space and never enter the planted foot's
-envelope; and at least one cell of the block's lowest course rests on a filled slab or the
-ground. The first failure is the answer (``FamilyCheck.reason``).
+envelope; and at least one cell of the block whose cell below is not its own (its lowest
+course, or a stagger's overhang) rests on a filled slab or the ground. The first failure is
+the answer (``FamilyCheck.reason``).
 
 **Selection** (§4.6, Algorithm 3): families in preference order (from-behind first for a first
 support, Algorithm 3's bootstrap), each drop height the family offers, each heading that
@@ -57,6 +58,7 @@ from services.twin.placement_gesture import (
     Cell,
     Keyframe,
     Payload,
+    carry_lift_half,
     foot_point,
     footprint,
     keyframes,
@@ -220,10 +222,13 @@ def validate_family(
         hit = sweep_hit(world, stance, block, a, b)
         if hit is not None:
             return _fail(family, drop_height, "collision", hit, cells, frames, q_all)
-    k_low = min(c[2] for c in cells)
-    low = [c for c in cells if c[2] == k_low]
-    if not any(world.is_filled(i, j, HALF_VOXELS_PER_VOXEL * k - 1) for i, j, k in low):
-        detail = "nothing under the lowest course"
+    # Support: a cell whose cell below is not the block's own rests on a filled slab or the
+    # ground. That is every cell of the lowest course, and a stagger's overhang too: a block
+    # whose lower course lands on the floor, or whose overhang lands on its provider, is held.
+    own = set(cells)
+    under = [(i, j, k) for i, j, k in cells if (i, j, k - 1) not in own]
+    if not any(world.is_filled(i, j, HALF_VOXELS_PER_VOXEL * k - 1) for i, j, k in under):
+        detail = "nothing under the block"
         return _fail(family, drop_height, "unsupported", detail, cells, frames, q_all)
     return FamilyCheck(True, family.name, drop_height, None, "", cells, frames, q_all)
 
@@ -370,7 +375,13 @@ def choose_placement(
     if is_first_support(world, target):  # Algorithm 3: the from-behind drop bootstraps
         order.sort(key=lambda f: f.style != "from_behind")
     period = symmetry_period(block_name)
-    carried = CarriedBlock(height_half=catalog_block(block_name).courses * HALF_VOXELS_PER_VOXEL)
+    # The walk carries the block where the gesture's carry keyframe has it (a two-course block
+    # hangs a voxel lower under the same latch point, ``carry_lift_half``).
+    carried = CarriedBlock(
+        height_half=catalog_block(block_name).courses * HALF_VOXELS_PER_VOXEL,
+        lift_half=carry_lift_half(Payload(block_name)),
+    )
+    landed = frozenset((i, j, HALF_VOXELS_PER_VOXEL * k + d) for i, j, k in target for d in (0, 1))
     k_low = min(c[2] for c in target)
     cur = robot_stance.heading % N_HEADINGS
     # The robot's own facing first, then a quarter turn either way, then about-face.
@@ -401,6 +412,12 @@ def choose_placement(
                     continue
                 if check.landing_cells != target:
                     reject("the landing misses the target")
+                    continue
+                # The robot stands on the arrival stance again once the block is down, so the
+                # block must not land on its stripes or in their headroom (a variant that drops
+                # the block where the swinging foot stood would strand it: no walk home).
+                if not legal_stance(World(world.slabs | landed), cand):
+                    reject("stance: the block lands on the arrival stance's stripes")
                     continue
                 if walks >= s.max_walks:
                     return infeasible(f"{walks} walks planned, none arrived", walks)

@@ -6,8 +6,10 @@ so the block hangs under the latch point with its top in the free foot's sole pl
 with the foot. Keyframes, in the planted foot's robot frame (x along the heading, y to the
 left, origin at the planted stripe's centre, cells)::
 
-    carry    the block over the body, its bottom LIFT above the higher sole, as
-             ``services.twin.stance.CarriedBlock`` has it during the walk
+    carry    the block over the body, its top (the latch point) CARRY_TOP above the higher
+             sole, so a one-course block's bottom is LIFT above it and a two-course block
+             hangs a voxel lower, as ``services.twin.stance.CarriedBlock`` has it during
+             the walk (``carry_lift_half``)
     swing    the latch point swept about the planted foot's axis in steps of at most
              SWING_STEP_DEG (polar interpolation of radius and angle, the block's yaw
              following the family's swing linearly); from-behind has no swing and translates
@@ -17,8 +19,9 @@ left, origin at the planted stripe's centre, cells)::
     present  the last swing keyframe: over the seat at the transit height, yawed by Δ_family
     seat     lowered onto the seat, the block's bottom at the drop height
 
-The sweep between two keyframes is the plan-view bounding box of both poses (block, and the
-free foot with its gripper), over the heights both span.
+The sweep between two keyframes is the plan-view bounding box of both poses (each course of
+the block over its own heights, and the free foot with its gripper), over the heights both
+span.
 
 Coordinates: cell (i, j) spans [i - 0.5, i + 0.5] here, so stripe centres are
 ``Foot.centre2() / 2``. Pure module: no zenoh, no I/O, no pinocchio.
@@ -50,8 +53,15 @@ Cell = tuple[int, int, int]
 """A full-voxel cell (i, j, k)."""
 
 LIFT_HALF_VOXELS: Final[int] = STANCE_HEADROOM_HALF_VOXELS
-"""Carry height of the block's bottom above the higher sole: the stance planner's
+"""Carry height of a one-course block's bottom above the higher sole: the stance planner's
 ``CarriedBlock.lift_half`` (§4.4), so the gesture starts where the walk left the block."""
+
+CARRY_TOP_HALF_VOXELS: Final[int] = LIFT_HALF_VOXELS + HALF_VOXELS_PER_VOXEL
+"""Carry height of the latch point (the block's top, in the free foot's sole plane) above the
+higher sole, for every block. The carry posture is the arm's, not the payload's: a two-course
+block hangs one voxel lower under the same latch point. (Lifting its bottom to LIFT instead puts
+the free foot 300 mm over the planted sole, past the arm's L1 + L2 = 300 mm reach, so no
+two-course block could start a gesture.)"""
 
 HOVER_HALF_VOXELS: Final[int] = 1
 """Clearance of the block's bottom over its seat while it is swung into place, before the
@@ -140,6 +150,36 @@ def footprint(
     return lo, hi, int(offsets[:, 2].max() + 1) * HALF_VOXELS_PER_VOXEL
 
 
+def course_boxes(
+    payload: Payload, heading: int = 0
+) -> tuple[tuple[tuple[float, float], tuple[float, float], int], ...]:
+    """Like ``footprint``, one course at a time: each course's plan box (min and max corners
+    relative to the latch point, robot frame of ``heading``, cells) and its course index dz
+    (0 the lowest), bottom course first. A staggered block's courses are offset from each
+    other, so its bounding box covers cells it does not fill (the cell under an overhang, where
+    its provider stands, and the corner a diagonal stagger leaves open); the sweep checks each
+    course's own box over its own heights instead."""
+    offsets = catalog_block(payload.name).rotated(payload.yaw_q - heading)
+    top = offsets[offsets[:, 2] == offsets[:, 2].max()]
+    cx = (top[:, 0].min() + top[:, 0].max()) / 2
+    cy = (top[:, 1].min() + top[:, 1].max()) / 2
+    out: list[tuple[tuple[float, float], tuple[float, float], int]] = []
+    for dz in range(int(offsets[:, 2].max()) + 1):
+        c = offsets[offsets[:, 2] == dz]
+        lo = (float(c[:, 0].min() - 0.5 - cx), float(c[:, 1].min() - 0.5 - cy))
+        hi = (float(c[:, 0].max() + 0.5 - cx), float(c[:, 1].max() + 0.5 - cy))
+        out.append((lo, hi, dz))
+    return tuple(out)
+
+
+def carry_lift_half(payload: Payload) -> int:
+    """The carried block's bottom above the higher sole, half-voxels: its top at
+    CARRY_TOP_HALF_VOXELS, but never into the feet's envelopes (``CarriedBlock.lift_half`` of
+    the walk to the placement, so the walk and the gesture carry the block alike)."""
+    _, _, height = footprint(payload)
+    return max(FOOT_ENVELOPE_HALF_VOXELS, CARRY_TOP_HALF_VOXELS - height)
+
+
 def seat(
     stance: Stance, family: Family, payload: Payload, bottom_half: int
 ) -> tuple[tuple[Cell, ...], tuple[float, float]]:
@@ -168,7 +208,7 @@ def keyframes(
     planted, moving = stance.planted_foot, stance.moving_foot
     mf, ml = robot_offset(stance, moving)
     start = (mf / 2, ml / 2)  # body centre: midway between the stripe centres
-    carry = max(planted.h, moving.h) + LIFT_HALF_VOXELS
+    carry = max(planted.h, moving.h) + carry_lift_half(payload)
     seat_bottom = planted.h + HALF_VOXELS_PER_VOXEL * drop_height
     transit = max(seat_bottom + HOVER_HALF_VOXELS, planted.h + FOOT_ENVELOPE_HALF_VOXELS)
     _, end = seat(stance, family, payload, seat_bottom)
@@ -230,9 +270,11 @@ def _columns(stance: Stance, corners_robot: Sequence[tuple[float, float]]) -> li
 
 
 def block_columns(stance: Stance, payload: Payload, kf: Keyframe) -> list[tuple[int, int]]:
-    """World columns the carried block's plan box overlaps at keyframe ``kf``."""
-    lo, hi, _ = footprint(payload, stance.heading)
-    return _columns(stance, _box_corners(kf.latch_cells, kf.yaw_rad, lo, hi))
+    """World columns the carried block's courses' plan boxes overlap at keyframe ``kf``."""
+    cols: set[tuple[int, int]] = set()
+    for lo, hi, _ in course_boxes(payload, stance.heading):
+        cols.update(_columns(stance, _box_corners(kf.latch_cells, kf.yaw_rad, lo, hi)))
+    return sorted(cols)
 
 
 def sweep_hit(
@@ -240,19 +282,25 @@ def sweep_hit(
 ) -> str | None:
     """None if the block, the free foot and its gripper sweep only free space from ``a`` to
     ``b``, else what they hit."""
-    lo, hi, height = footprint(payload, stance.heading)
+    _, _, height = footprint(payload, stance.heading)
     planted = stance.planted_foot
     planted_cols = set(planted.stripe())
     p_lo, p_hi = planted.h, planted.h + FOOT_ENVELOPE_HALF_VOXELS
     foot_lo = (-FOOT_HALF_EXTENT_CELLS[0], -FOOT_HALF_EXTENT_CELLS[1])
     grip = GRIPPER_HALF_EXTENT_CELLS
+    # One part per course, each over its own heights (``course_boxes``), not the block's
+    # bounding box: a stagger's overhang would otherwise hit its own provider. The free foot and
+    # its gripper ride above the top course.
     parts: list[tuple[str, list[tuple[float, float]], int, int]] = [
         (
             "block",
-            [c for k in (a, b) for c in _box_corners(k.latch_cells, k.yaw_rad, lo, hi)],
-            min(a.bottom_half, b.bottom_half),
-            max(a.bottom_half, b.bottom_half) + height,
-        ),
+            [c for k in (a, b) for c in _box_corners(k.latch_cells, k.yaw_rad, c_lo, c_hi)],
+            min(a.bottom_half, b.bottom_half) + HALF_VOXELS_PER_VOXEL * dz,
+            max(a.bottom_half, b.bottom_half) + HALF_VOXELS_PER_VOXEL * (dz + 1),
+        )
+        for c_lo, c_hi, dz in course_boxes(payload, stance.heading)
+    ]
+    parts += [
         (
             "free foot",
             [

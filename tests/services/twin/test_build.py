@@ -167,3 +167,52 @@ def test_real_mode_steps_on_and_builds_the_same_cube() -> None:
     replay_is_legal(real)
     assert real.total_moves >= ideal.total_moves
     assert real.sim_time_s >= ideal.sim_time_s
+
+
+# -- two-course blocks -----------------------------------------------------------------------
+
+
+def test_a_box_of_two_course_blocks_is_built() -> None:
+    """A 4x4x2 box of four 2x2x2 blocks: every block placed where it was planned."""
+    blocks = [
+        BlockPlacement(block="2x2x2", yaw_quarter_turns=0, anchor=(i, j, 0))
+        for i in (2, 0)
+        for j in (0, 2)
+    ]
+    result = build_structure(blocks)
+    assert result.failed == () and result.placements_done == 4
+    placed = {p.block: p.cells for p in result.placements if p.block is not None}
+    assert placed == {i: tuple(sorted(cells_of(b))) for i, b in enumerate(blocks)}
+    replay_is_legal(result)
+
+
+def test_a_staggered_pair_in_planner_order_is_built() -> None:
+    """Two 2x4x2-o2-y laid end to end (a 2x8x2-o2-y-chain's members, the planner's block): the
+    first one's overhang rests on the second one's lower course, so the stagger pass builds
+    the second first, and both are placed."""
+    blocks = [
+        BlockPlacement(block="2x4x2-o2-y", yaw_quarter_turns=0, anchor=(0, 0, 0)),
+        BlockPlacement(block="2x4x2-o2-y", yaw_quarter_turns=0, anchor=(0, 4, 0)),
+    ]
+    assert providers(blocks) == [{1}, set()]
+    result = build_structure(blocks)
+    assert result.order == (1, 0)
+    assert result.failed == () and result.placements_done == 2
+    placed = {p.block: p.cells for p in result.placements if p.block is not None}
+    assert placed == {i: tuple(sorted(cells_of(b))) for i, b in enumerate(blocks)}
+    replay_is_legal(result)
+
+
+def test_the_planners_staggered_wall_is_built() -> None:
+    """The search planner's order for an 8x2x2 wall (a 2x4, a 2x4x2-o2-y across it and two 2x2
+    closing the top course): every block placed, in the given order."""
+    blocks = [
+        BlockPlacement(block="2x4", yaw_quarter_turns=1, anchor=(0, 0, 0)),
+        BlockPlacement(block="2x4x2-o2-y", yaw_quarter_turns=1, anchor=(2, 0, 0)),
+        BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(0, 0, 1)),
+        BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(6, 0, 1)),
+    ]
+    result = build_structure(blocks)
+    assert result.failed == () and result.placements_done == 4
+    assert len({c for b in blocks for c in cells_of(b)}) == 32
+    replay_is_legal(result)

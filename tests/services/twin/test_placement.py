@@ -29,7 +29,14 @@ from services.twin.placement import (
     symmetry_period,
     validate_family,
 )
-from services.twin.placement_gesture import Payload, block_columns
+from services.twin.placement_gesture import (
+    CARRY_TOP_HALF_VOXELS,
+    Payload,
+    block_columns,
+    carry_lift_half,
+    footprint,
+    keyframes,
+)
 from services.twin.stance import legal_stance
 from services.twin.world import FORWARD, Foot, Stance, World
 
@@ -326,3 +333,100 @@ def test_both_legs_solve_the_same_gesture() -> None:
 def test_malformed_target_raises() -> None:
     with pytest.raises(ValueError):
         choose_placement(OPEN, START, [(0, 0, 0), (5, 5, 0)], 0, 0)
+
+
+# -- two-course blocks -----------------------------------------------------------------------
+
+
+def cell_slabs(cells: np.ndarray) -> set[tuple[int, int, int]]:
+    return {(int(i), int(j), 2 * int(k) + d) for i, j, k in cells.tolist() for d in (0, 1)}
+
+
+def cell_tuples(cells: np.ndarray) -> tuple[tuple[int, int, int], ...]:
+    return tuple(sorted((int(i), int(j), int(k)) for i, j, k in cells.tolist()))
+
+
+def test_a_two_course_block_validates_on_open_floor() -> None:
+    """A 2x2x2 hangs a voxel lower under the same latch point as a 2x2 (the arm cannot lift
+    its top to 300 mm over the sole), so the gesture reaches every keyframe and the block lands
+    on the target."""
+    anchor = (0, 0, 0)
+    cells = placement_cells("2x2x2", 0, anchor)
+    choice = choose_placement(OPEN, START, cells, 0, 0, block_name="2x2x2")
+    assert choice.status == "placed", choice.reason
+    assert choice.landing_cells == cell_tuples(cells)
+    assert choice.check is not None and choice.check.ok
+    assert len(choice.check.q_rad) == len(choice.check.keyframes)
+    assert {c[2] for c in choice.landing_cells} == {0, 1}
+
+
+@pytest.mark.parametrize("name", ["2x2", "2x2x2", "2x2x2-o1", "2x4x2-o2-y", "2x8x2-o2-y-chain"])
+def test_every_block_is_carried_with_its_top_at_the_same_height(name: str) -> None:
+    """The carry keyframe's latch point (the block's top) does not depend on the block, and the
+    walk's carried box is the carry keyframe's."""
+    family = BY_NAME["side_left"]
+    stance = resting(family, Foot(4, 4, 0, 1), 0)
+    payload = Payload(name, 1)
+    _, _, height = footprint(payload)
+    carry = keyframes(stance, family, payload, 0)[0]
+    assert carry.name == "carry" and carry.bottom_half + height == CARRY_TOP_HALF_VOXELS
+    assert carry.bottom_half == carry_lift_half(payload)
+    assert validate_family(OPEN, stance, family, payload, 0).ok
+
+
+def test_a_stagger_overhangs_onto_a_prebuilt_block() -> None:
+    """A 2x2x2-o1 whose lower course lands on the floor and whose upper course overhangs by a
+    cell onto a 2x2 built beside it: the sweep checks each course's own box, so the overhang's
+    provider (inside the block's bounding box) is no collision, and the landing is the
+    target."""
+    name = "2x2x2-o1"
+    cells = placement_cells(name, 0, (0, 0, 0))  # x 0..1 at k = 0, x 1..2 at k = 1
+    provider = World.from_cells([(2, 0, 0), (2, 1, 0)])
+    choice = choose_placement(provider, START, cells, 0, 0, block_name=name)
+    assert choice.status == "placed", choice.reason
+    assert choice.landing_cells == cell_tuples(cells)
+    stance, family, check = choice.stance, choice.family, choice.check
+    assert stance is not None and family is not None and check is not None
+    assert choice.drop_height == 0 and check.ok
+    # The plan-view boxes the sweep drops at the seat are the block's six columns, no more.
+    payload = Payload(name, (stance.heading - START.heading) % 4)
+    seat_kf = check.keyframes[-1]
+    assert set(block_columns(stance, payload, seat_kf)) == {(i, j) for i, j, _ in cells.tolist()}
+    assert validate_family(provider, stance, family, payload, 0).ok
+    # A block in the overhang's own course is still a collision.
+    above = World.from_cells([(2, 0, 0), (2, 1, 0), (2, 1, 1)])
+    assert validate_family(above, stance, family, payload, 0).reason == "collision"
+
+
+def test_a_stagger_held_by_its_overhang_alone_is_supported() -> None:
+    """Support is any cell whose cell below is not the block's own: a 2x4x2-o2-y whose lower
+    course spans a gap one voxel up rests on the provider under its overhang; without the
+    provider it has nothing under it."""
+    name = "2x4x2-o2-y"
+    cells = placement_cells(name, 0, (0, 0, 1))  # y 0..3 at k = 1, y 2..5 at k = 2
+    provider = World.from_cells((i, j, k) for i in (0, 1) for j in (4, 5) for k in (0, 1))
+    # The block has no yaw symmetry: the feed presents it in each carried orientation in turn.
+    choices = [choose_placement(provider, START, cells, 0, q, block_name=name) for q in range(4)]
+    carried, choice = next((q, c) for q, c in enumerate(choices) if c.status == "placed")
+    assert choice.landing_cells == cell_tuples(cells)
+    stance, family = choice.stance, choice.family
+    assert stance is not None and family is not None and choice.drop_height is not None
+    assert legal_stance(World(provider.slabs | frozenset(cell_slabs(cells))), stance)
+    payload = Payload(name, (carried + stance.heading - START.heading) % 4)
+    lower_only = World.from_cells((i, j, 0) for i in (0, 1) for j in (4, 5))
+    check = validate_family(lower_only, stance, family, payload, choice.drop_height)
+    assert check.reason == "unsupported", check.detail
+
+
+def test_a_landing_on_the_arrival_stance_is_rejected() -> None:
+    """The robot stands on its arrival stance again once the block is down: a family that drops
+    the block where its swinging foot stood (side_left_back here, a 2x4 right in front of the
+    stock pad) would strand it, so selection passes over it to one that leaves the stance
+    legal."""
+    home = Stance((Foot(-2, 0, 0, 0), Foot(-1, 0, 0, 0)), 0, 0)
+    cells = placement_cells("2x4", 1, (0, 0, 0))
+    choice = choose_placement(OPEN, home, cells, 1, 1, block_name="2x4")
+    assert choice.status == "placed", choice.reason
+    assert choice.stance is not None
+    assert legal_stance(World(frozenset(cell_slabs(cells))), choice.stance)
+    assert any("lands on the arrival stance" in a.reason for a in choice.attempts)
