@@ -35,6 +35,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/patterns.py
 	$(BIN)/python bench/planner.py
 	$(BIN)/python bench/evolver.py
+	$(BIN)/python bench/twin.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache
