@@ -77,6 +77,9 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--shapes", nargs="*", default=list(SHAPES))
     parser.add_argument("--no-arche", action="store_true", help="skip the arche's patches")
+    parser.add_argument(
+        "--arche-patches", type=int, nargs="*", default=None, help="only these arche patches"
+    )
     parser.add_argument("--strategy", choices=["rl", "search"], default="rl")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=2, help="patch processes")
@@ -85,7 +88,11 @@ def main() -> int:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     targets = [(n, cells_of(n)) for n in args.shapes]
     if not args.no_arche:
-        targets += arche_patches()
+        targets += [
+            (n, c)
+            for k, (n, c) in enumerate(arche_patches())
+            if args.arche_patches is None or k in args.arche_patches
+        ]
     rows: list[dict[str, Any]] = []
     with (
         LocalExecutor(args.workers) as executor,

@@ -10,9 +10,13 @@
    graded on. When the grown target still does not build, the probe's dead end guides one more
    local step (the enclosed voids and residues the validators miss, §3.4.1): every target cell
    the probe left uncovered gets the empty cells under it down to support, and, when it sits in
-   no 2x2 window of cells in its layer, the missing cells of its fullest window. Then the
-   repair runs again on the grown shape and the probe is repeated, ``grow_rounds`` times at
-   most, so a target that cannot be rescued ends as ``stuck`` instead of looping.
+   no 2x2 window of cells in its layer, the missing cells of its fullest window. These cells
+   are offered as *required*, not scaffold: a column under a floating part must stand whole
+   before anything rests on it, and the mask's layer order and stagger safety hold only for
+   required cells (as scaffold, a half-built column under a stagger's overhang fails the force
+   balance). Coverage is still graded on the original. Then the repair runs again on the
+   grown shape and the probe is repeated, ``grow_rounds`` times at most, so a target that
+   cannot be rescued ends as ``stuck`` instead of looping.
 4. **Build**: the final plan of the original target with the growth as scaffold (``rl``
    warm-started from the cantilever policy, or ``search``); coverage is graded on the original.
 
@@ -232,15 +236,16 @@ def evolve_target(
         added = set().union(*(_keys(g.added) for g in steps)) - keep if steps else set()
         detect_s += time.perf_counter() - t
         outcome = "stuck"
+        support: set[tuple[int, int, int]] = set()  # probe-guided cells, offered as required
         for _round in range(grow_rounds):
-            required, scaffold = _array(keep), _array(added)
+            required, scaffold = _array(keep | support), _array(added - support)
             last = probe(required, scaffold)
             if last.builds:
                 outcome = "grown"
                 break
             t = time.perf_counter()
-            shape = keep | added
-            uncovered = keep - built_cells(last.reply)
+            shape = keep | added | support
+            uncovered = (keep | support) - built_cells(last.reply)
             extra, reason = guided_growth(uncovered, shape)
             if extra:
                 growth.append(Growth("probe_guided", -1, _array(extra), none, reason))
@@ -252,9 +257,10 @@ def evolve_target(
             detect_s += time.perf_counter() - t
             if not extra and not more:
                 break  # nothing left to offer: stuck
-            added |= extra | more
+            support |= extra
+            added |= more
         else:
-            required, scaffold = _array(keep), _array(added)
+            required, scaffold = _array(keep | support), _array(added - support)
     say("build", 0.5, f"{len(required)} required, {len(scaffold)} scaffold")
     t = time.perf_counter()
     final = last.reply if reuse_probe and last.builds else plan(required, scaffold, "build")
