@@ -285,7 +285,10 @@ def throughput(seeds: Sequence[int], steps: int = 8192) -> None:
     rates = []
     for seed in seeds:
         settings = TrainSettings(
-            max_total_steps=steps, guided_fallback=False, eval_every_steps=steps
+            max_total_steps=steps,
+            guided_fallback=False,
+            eval_every_steps=steps,
+            dense_eval_steps=0,
         )
         result = train_patch(ws, settings, seed)
         rates.append(result.steps_per_s)

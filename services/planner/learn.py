@@ -5,7 +5,7 @@ and returns the best build that a deterministic masked rollout of it produced::
 
     for outer in 1 .. max_outer_iters:                  # Table B.1, outer retrain loops
         repeat until num_iters x size_factor steps are spent in this outer iteration:
-            PPO-learn eval_every_steps more steps       # n_envs x n_steps per rollout
+            PPO-learn eval_every_steps more steps       # every rollout for the first 4,096
             evaluate: one deterministic masked rollout on a fresh env, keep the best
             full coverage -> stop "complete"; wall-clock / step cap -> stop "time" / "steps"
         no better coverage than before this outer iteration -> patience += 1
@@ -106,9 +106,18 @@ class TrainSettings:
     guided_time_limit_s: float = 60.0
     """Wall-clock limit of the guided search, seconds."""
     eval_every_steps: int = 1024
-    """Environment steps between deterministic evaluations (§6.2.1: the median patch costs
-    1,024 steps and half the patches are solved at the first evaluation). SB3 collects whole
-    rollouts, so the effective interval is rounded up to n_envs x n_steps (512 by default)."""
+    """Environment steps between deterministic evaluations once ``dense_eval_steps`` are spent
+    (§6.2.1: the median patch costs 1,024 steps and half the patches are solved at the first
+    evaluation). SB3 collects whole rollouts, so an interval is rounded up to n_envs x n_steps
+    (512 by default)."""
+    dense_eval_every_steps: int = 512
+    """The interval before that: an evaluation after every rollout. A warm-started policy often
+    builds the target after its first rollout and loses it again by the next evaluation (the
+    two-pier bridge of §6.3, seeds 0 and 1: complete at 512 steps when evaluated there, at 5,120
+    and 3,072 steps when first evaluated at 1,024)."""
+    dense_eval_steps: int = 4096
+    """Environment steps of a run evaluated at ``dense_eval_every_steps``; an evaluation costs
+    one deterministic episode, so later training is evaluated at the sparser interval."""
     time_limit_s: float | None = None
     """Wall-clock cap on training, seconds; None for none (the thesis runs uncapped)."""
     max_total_steps: int | None = None
@@ -319,7 +328,13 @@ def train_patch(
     callback = _TrainCallback(settings, lr, settings.planned_steps(ws.n_required), deadline)
     eval_env = AssemblyEnv(ws)
     per_outer = settings.steps_per_outer(ws.n_required)
-    chunk = max(settings.eval_every_steps, 1)
+
+    def chunk() -> int:
+        every = settings.eval_every_steps
+        if model.num_timesteps < settings.dense_eval_steps:
+            every = min(every, settings.dense_eval_every_steps)
+        return max(every, 1)
+
     best = Rollout([], [int(initial.legal().sum())], initial.coverage, False)
     history: list[tuple[int, float]] = []
     learn_s = 0.0
@@ -331,7 +346,7 @@ def train_patch(
         outer_start = model.num_timesteps
         halted: Stop | None = None
         while model.num_timesteps - outer_start < per_outer:
-            steps = min(chunk, per_outer - (model.num_timesteps - outer_start))
+            steps = min(chunk(), per_outer - (model.num_timesteps - outer_start))
             if settings.max_total_steps is not None:
                 steps = min(steps, settings.max_total_steps - model.num_timesteps)
             if steps <= 0:
