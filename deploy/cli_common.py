@@ -8,8 +8,11 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
+from tqdm import tqdm
+
 from proto.bus import DEFAULT_ROUTER_ENDPOINT
 from proto.client import connect
+from proto.messages import Progress
 
 
 class CliError(Exception):
@@ -55,3 +58,23 @@ def add_command(
     )
     p.set_defaults(func=func)
     return p
+
+
+def run_job_with_bar(
+    client: Any, procedure: Any, request: Any, desc: str, args: argparse.Namespace
+) -> Any:
+    """``client.run_job`` with its progress as a bar on stderr (none with ``--json``), waiting
+    up to ``args.job_timeout`` seconds."""
+    bar = tqdm(total=100, desc=desc, unit="%", disable=args.json)
+
+    def on_progress(p: Progress) -> None:
+        bar.set_postfix_str(f"{p.stage}: {p.message}"[:60])
+        bar.n = round(100 * p.fraction_done)
+        bar.refresh()
+
+    try:
+        return client.run_job(
+            procedure, request, timeout_s=args.job_timeout, on_progress=on_progress
+        )
+    finally:
+        bar.close()

@@ -7,9 +7,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
-from deploy.cli_common import add_command, add_common, emit, site_client
+from deploy.cli_common import add_command, add_common, emit, run_job_with_bar, site_client
 from deploy.cli_stability import analyse_structure, save_verdict_picture
 from deploy.cli_voxel import voxelise_request
 from deploy.pictures import contact_sheet
@@ -17,7 +16,6 @@ from proto import codec
 from proto.catalog import placement_cells
 from proto.evolver import EVOLVE, SUPPORTS, EvolveReply, EvolveRequest, SupportsRequest
 from proto.lattice import SNAP_FIT_FRESH_N
-from proto.messages import Progress
 from proto.planner import PATTERN, PatternRequest
 from proto.voxeliser import VOXELISE
 
@@ -140,13 +138,7 @@ def save_evolve_picture(reply: EvolveReply, path: Path) -> Path:
 
 def cmd_evolve(args: argparse.Namespace) -> None:
     stem = Path(args.target).stem
-    bar = tqdm(total=100, desc=f"evolve {stem} ({args.strategy})", unit="%", disable=args.json)
-
-    def on_progress(p: Progress) -> None:
-        bar.set_postfix_str(f"{p.stage}: {p.message}"[:60])
-        bar.n = round(100 * p.fraction_done)
-        bar.refresh()
-
+    desc = f"evolve {stem} ({args.strategy})"
     with site_client(args) as client:
         voxels = client.call(VOXELISE, voxelise_request(args.target, None, None, None))
         request = EvolveRequest(
@@ -158,12 +150,7 @@ def cmd_evolve(args: argparse.Namespace) -> None:
             t_snap_n=args.snap,
             warm_start=not args.no_warm_start,
         )
-        try:
-            reply = client.run_job(
-                EVOLVE, request, timeout_s=args.job_timeout, on_progress=on_progress
-            )
-        finally:
-            bar.close()
+        reply = run_job_with_bar(client, EVOLVE, request, desc, args)
     result = evolve_summary(reply)
     rules = ", ".join(reply.violations) or "none"
     human = (

@@ -8,16 +8,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
-from deploy.cli_common import add_command, add_common, emit, site_client
+from deploy.cli_common import add_command, add_common, emit, run_job_with_bar, site_client
 from deploy.cli_stability import analyse_structure, save_verdict_picture, unstable_voxels
 from deploy.cli_voxel import voxelise_request
 from deploy.pictures import contact_sheet
 from proto import codec
 from proto.catalog import placement_cells
 from proto.lattice import SNAP_FIT_FRESH_N
-from proto.messages import Progress
 from proto.planner import PATTERN, PLAN, PatternRequest, PlanReply, PlanRequest
 from proto.voxeliser import VOXELISE
 
@@ -129,13 +127,7 @@ def save_plan_picture(reply: PlanReply, path: Path) -> Path:
 
 def cmd_plan(args: argparse.Namespace) -> None:
     stem = Path(args.target).stem
-    bar = tqdm(total=100, desc=f"plan {stem} ({args.strategy})", unit="%", disable=args.json)
-
-    def on_progress(p: Progress) -> None:
-        bar.set_postfix_str(f"{p.stage}: {p.message}"[:60])
-        bar.n = round(100 * p.fraction_done)
-        bar.refresh()
-
+    desc = f"plan {stem} ({args.strategy})"
     with site_client(args) as client:
         voxels = client.call(VOXELISE, voxelise_request(args.target, None, None, None))
         request = PlanRequest(
@@ -148,12 +140,7 @@ def cmd_plan(args: argparse.Namespace) -> None:
             robots=not args.no_robots,
             warm_start=not args.no_warm_start,
         )
-        try:
-            reply = client.run_job(
-                PLAN, request, timeout_s=args.job_timeout, on_progress=on_progress
-            )
-        finally:
-            bar.close()
+        reply = run_job_with_bar(client, PLAN, request, desc, args)
     result = plan_summary(reply)
     verdict = (
         "buildable: every prefix stands"

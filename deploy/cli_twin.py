@@ -10,11 +10,18 @@ from typing import Any
 
 import numpy as np
 
-from deploy.cli_common import CliError, add_command, add_common, emit, site_client
+from deploy.cli_common import (
+    CliError,
+    add_command,
+    add_common,
+    emit,
+    run_job_with_bar,
+    site_client,
+)
 from deploy.cli_voxel import voxelise_request
 from deploy.pictures import contact_sheet
 from proto import codec
-from proto.messages import Empty, Progress
+from proto.messages import Empty
 from proto.planner import PLAN, PlanRequest
 from proto.twin import (
     BUILD,
@@ -219,11 +226,7 @@ def cmd_build(args: argparse.Namespace) -> None:
                 real_mode=args.real_mode,
             )  # fmt: skip
 
-        def on_progress(p: Progress) -> None:
-            if not args.json:
-                print(f"  {p.stage}: {p.message}", flush=True)
-
-        reply = client.run_job(BUILD, request, timeout_s=args.job_timeout, on_progress=on_progress)
+        reply = run_job_with_bar(client, BUILD, request, f"build {request.name}", args)
     minutes = reply.sim_time_s / 60.0
     human = (
         f"{reply.name}: {reply.placements_done} of {reply.blocks} blocks placed "
