@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from deploy.cli_common import add_command, add_common, emit, run_job_with_bar, site_client
+from deploy.cli_planner import add_plan_flags
 from deploy.cli_stability import analyse_structure, save_verdict_picture
 from deploy.cli_voxel import voxelise_request
 from deploy.pictures import contact_sheet
@@ -203,16 +204,5 @@ def add_commands(subs: Any) -> None:
     p.add_argument(
         "target", help="a mesh file, a benchmark structure or a gen-* shape (structures list)"
     )
-    p.add_argument("--strategy", choices=["rl", "search"], default="rl")
-    p.add_argument("--seed", type=int, default=0, help="the learner's seed (rl)")
-    p.add_argument(
-        "--max-env-steps", type=int, default=None, help="cap on one patch's training steps (rl)"
-    )
-    p.add_argument("--snap", type=float, default=SNAP_FIT_FRESH_N, help="T_snap, N")
-    p.add_argument(
-        "--no-warm-start", action="store_true", help="train from scratch, not the cantilever"
-    )
-    p.add_argument(
-        "--job-timeout", type=float, default=3600.0, help="how long to wait for the job, s"
-    )
+    add_plan_flags(p, default_strategy="rl")
     p.add_argument("--out", type=Path, default=None, help="write the sequence and the pictures")

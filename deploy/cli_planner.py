@@ -165,6 +165,23 @@ def cmd_plan(args: argparse.Namespace) -> None:
     emit(args, result, human)
 
 
+def add_plan_flags(p: argparse.ArgumentParser, default_strategy: str) -> None:
+    """The flags of a command that ends in a plan job: strategy, the learner's seed, cap and
+    warm start, T_snap, and how long to wait."""
+    p.add_argument("--strategy", choices=["rl", "search"], default=default_strategy)
+    p.add_argument("--seed", type=int, default=0, help="the learner's seed (rl)")
+    p.add_argument(
+        "--max-env-steps", type=int, default=None, help="cap on one patch's training steps (rl)"
+    )
+    p.add_argument("--snap", type=float, default=SNAP_FIT_FRESH_N, help="T_snap, N")
+    p.add_argument(
+        "--no-warm-start", action="store_true", help="train from scratch, not the cantilever"
+    )
+    p.add_argument(
+        "--job-timeout", type=float, default=3600.0, help="how long to wait for the job, s"
+    )
+
+
 def add_commands(subs: Any) -> None:
     p = add_command(
         subs,
@@ -190,19 +207,8 @@ def add_commands(subs: Any) -> None:
     )
     add_common(p)
     p.add_argument("target", help="a mesh file or a benchmark structure name")
-    p.add_argument("--strategy", choices=["rl", "search"], default="search")
-    p.add_argument("--seed", type=int, default=0, help="the learner's seed (rl)")
-    p.add_argument(
-        "--max-env-steps", type=int, default=None, help="cap on one patch's training steps (rl)"
-    )
-    p.add_argument("--snap", type=float, default=SNAP_FIT_FRESH_N, help="T_snap, N")
+    add_plan_flags(p, default_strategy="search")
     p.add_argument(
         "--no-robots", action="store_true", help="certify prefixes without the robot's weight"
-    )
-    p.add_argument(
-        "--no-warm-start", action="store_true", help="train from scratch, not the cantilever"
-    )
-    p.add_argument(
-        "--job-timeout", type=float, default=3600.0, help="how long to wait for the job, s"
     )
     p.add_argument("--out", type=Path, default=None, help="write the sequence and pictures")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -44,9 +45,6 @@ WORLD_RGB = np.array([196.0, 164.0, 120.0])
 """Built cells (timber)."""
 FOOT_RGB = np.array([40.0, 160.0, 150.0])
 """Foot stripes along the path (teal), the goal's last."""
-
-LEFT = ((0, 1), (-1, 0), (0, -1), (1, 0))
-"""The cell left of a foot's index cell for each yaw (quarter turns), as the twin's world."""
 
 
 def cmd_fk(args: argparse.Namespace) -> None:
@@ -108,15 +106,15 @@ def _height_half(cells: np.ndarray, i: int, j: int) -> int:
     return 0 if not len(column) else 2 * (int(column[:, 2].max()) + 1)
 
 
+def _foot_cells(stances: Iterable[StanceState]) -> np.ndarray:
+    """(m, 3) the cells under every foot of ``stances``, each once."""
+    cells = {c for st in stances for f in st.feet for c in f.stripe_cells()}
+    return np.array(sorted(cells), dtype=np.int64).reshape(-1, 3)
+
+
 def save_path_picture(cells: np.ndarray, reply: PathReply, path: Path) -> Path:
     """The world and every stance's foot stripes, drawn as thin cells on the surface."""
-    stripes: list[tuple[int, int, int]] = []
-    for step in reply.steps:
-        for f in step.stance.feet:
-            lx, ly = LEFT[f.yaw_quarter_turns]
-            k = f.h_half_voxels // 2
-            stripes += [(f.i, f.j, k), (f.i + lx, f.j + ly, k)]
-    feet = np.array(sorted(set(stripes)), dtype=np.int64).reshape(-1, 3)
+    feet = _foot_cells(s.stance for s in reply.steps)
     shown = np.concatenate([cells, feet]) if len(cells) else feet
     colours = np.concatenate(
         [np.tile(WORLD_RGB, (len(cells), 1)), np.tile(FOOT_RGB, (len(feet), 1))]
@@ -183,17 +181,8 @@ def save_build_picture(reply: BuildReply, path: Path) -> Path:
         t = fraction * end
         placed = [e.cells for e in reply.events if e.time_s <= t and len(e.cells)]
         built = np.concatenate(placed) if placed else np.zeros((0, 3), dtype=np.int32)
-        feet: list[tuple[int, int, int]] = []
-        last: dict[int, Any] = {}
-        for e in reply.events:
-            if e.time_s <= t:
-                last[e.robot] = e.stance
-        for stance in last.values():
-            for f in stance.feet:
-                lx, ly = LEFT[f.yaw_quarter_turns]
-                k = f.h_half_voxels // 2
-                feet += [(f.i, f.j, k), (f.i + lx, f.j + ly, k)]
-        foot_cells = np.array(sorted(set(feet)), dtype=np.int64).reshape(-1, 3)
+        last = {e.robot: e.stance for e in reply.events if e.time_s <= t}
+        foot_cells = _foot_cells(last.values())
         shown = np.concatenate([built.astype(np.int64), foot_cells])
         colours = np.concatenate(
             [np.tile(WORLD_RGB, (len(built), 1)), np.tile(FOOT_RGB, (len(foot_cells), 1))]

@@ -114,6 +114,10 @@ class CatalogReply(Message):
     validation: ClipValidation
 
 
+LEFT_OF_HEADING: Final[tuple[tuple[int, int], ...]] = ((0, 1), (-1, 0), (0, -1), (1, 0))
+"""Unit left vector (di, dj) of each heading, in quarter turns counter-clockwise from +x."""
+
+
 class FootState(Message):
     """A latched foot: its index cell, sole height in half-voxels, and the heading (quarter
     turns from +x) it latched with; its stripe is that cell and the one to its left."""
@@ -122,6 +126,12 @@ class FootState(Message):
     j: int
     h_half_voxels: int = Field(ge=0)
     yaw_quarter_turns: int = Field(ge=0, le=3)
+
+    def stripe_cells(self) -> tuple[tuple[int, int, int], tuple[int, int, int]]:
+        """The two cells (i, j, k) the sole rests in: k the layer at the sole's height."""
+        lx, ly = LEFT_OF_HEADING[self.yaw_quarter_turns]
+        k = self.h_half_voxels // 2
+        return ((self.i, self.j, k), (self.i + lx, self.j + ly, k))
 
 
 class StanceState(Message):

@@ -12,7 +12,7 @@ from typing import Final
 import numpy as np
 
 from proto.catalog import BlockNameError, placement_cells, placement_id
-from proto.errors import ServiceError
+from proto.errors import ServiceError, target_cells
 from proto.evolver import (
     EvolveReply,
     EvolveRequest,
@@ -35,10 +35,6 @@ from services.evolver.supports import (
 
 class BadStructureError(ServiceError):
     code = "bad_structure"
-
-
-class BadTargetError(ServiceError):
-    code = "bad_target"
 
 
 MAX_EVOLVE_VOXELS: Final[int] = 100_000
@@ -90,21 +86,6 @@ def handle_supports(request: SupportsRequest, oracle: Oracle) -> SupportsReply:
     )
 
 
-def target_cells(request: EvolveRequest) -> np.ndarray:
-    """The request's target cells, (n, 3) int64, checked: non-empty, non-negative, bounded."""
-    cells = np.asarray(request.target.cells, dtype=np.int64).reshape(-1, 3)
-    if not len(cells):
-        raise BadTargetError("the target has no cells", "target.cells")
-    if cells.min() < 0:
-        raise BadTargetError("target cells must be non-negative grid indices", "target.cells")
-    if len(cells) > MAX_EVOLVE_VOXELS:
-        raise BadTargetError(
-            f"the target has {len(cells)} voxels; evolve takes at most {MAX_EVOLVE_VOXELS}",
-            "target.cells",
-        )
-    return cells
-
-
 def grid_of(template: VoxelGrid, cells: np.ndarray) -> VoxelGrid:
     """``cells`` on ``template``'s lattice (same origin and pitch), its shape grown to fit."""
     if not len(cells):
@@ -125,7 +106,7 @@ def handle_evolve(
     """Detect, probe, grow and build the request's target (``services.evolver.evolve``)."""
     t0 = time.perf_counter()
     out = evolve_target(
-        target_cells(request),
+        target_cells(request.target.cells, MAX_EVOLVE_VOXELS, "evolve"),
         plan,
         patches,
         grow_rounds=request.grow_rounds,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from proto.errors import ServiceError
+from proto.errors import ServiceError, target_cells
 from proto.messages import BlockPlacement, Structure
 from proto.planner import (
     PatchBox,
@@ -178,18 +178,7 @@ def plan_reply(request: PlanRequest, outcome: PlanOutcome, models: list[str]) ->
 
 
 def _target_cells(request: PlanRequest | PatchesRequest) -> np.ndarray:
-    """The request's target cells, (n, 3) int64, checked: non-empty, non-negative, bounded."""
-    cells = np.asarray(request.target.cells, dtype=np.int64).reshape(-1, 3)
-    if not len(cells):
-        raise PlanningError("the target has no cells", "target.cells")
-    if cells.min() < 0:
-        raise PlanningError("target cells must be non-negative grid indices", "target.cells")
-    if len(cells) > MAX_PLAN_VOXELS:
-        raise PlanningError(
-            f"the target has {len(cells)} voxels; plan takes at most {MAX_PLAN_VOXELS}",
-            "target.cells",
-        )
-    return cells
+    return target_cells(request.target.cells, MAX_PLAN_VOXELS, "plan")
 
 
 def _scaffold_cells(request: PlanRequest | PatchesRequest) -> np.ndarray | None:

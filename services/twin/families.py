@@ -33,7 +33,7 @@ Pure module: no pinocchio, no world.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Final, Literal
+from typing import Final, Literal, get_args
 
 Style = Literal[
     "from_behind",
@@ -51,17 +51,7 @@ Style = Literal[
 SwingFoot = Literal["back", "front"]
 """Which foot of a resting stance the gesture swings (the other stays planted)."""
 
-STYLES: Final[tuple[Style, ...]] = (
-    "from_behind",
-    "from_left",
-    "from_right",
-    "side_left",
-    "side_right",
-    "corner_left",
-    "corner_right",
-    "side_corner_left",
-    "side_corner_right",
-)
+STYLES: Final[tuple[Style, ...]] = get_args(Style)
 """The nine styles, in Figure 4.5's order of description (§4.5)."""
 
 QUARTER_TURNS: Final[int] = 4

@@ -30,6 +30,8 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Final
 
+from proto.twin import LEFT_OF_HEADING
+
 Slab = tuple[int, int, int]
 """An occupied half-voxel slab (i, j, s): column (i, j), slab s counted up from the ground."""
 
@@ -49,8 +51,9 @@ the foot and its actuator module fill about one voxel envelope (§2.2), the lowe
 FORWARD: Final[tuple[Column, ...]] = ((1, 0), (0, 1), (-1, 0), (0, -1))
 """Unit forward vector (di, dj) of each heading, in quarter turns counter-clockwise from +x."""
 
-LEFT: Final[tuple[Column, ...]] = ((0, 1), (-1, 0), (0, -1), (1, 0))
-"""Unit left vector (di, dj) of each heading (+90 degrees from FORWARD)."""
+LEFT: Final[tuple[Column, ...]] = LEFT_OF_HEADING
+"""Unit left vector (di, dj) of each heading (+90 degrees from FORWARD; the wire's convention
+for a foot's stripe, ``proto.twin``)."""
 
 N_HEADINGS: Final[int] = 4
 """The four facings on the lattice: 0, 90, 180 and 270 degrees."""
