@@ -11,6 +11,11 @@ Facts this module is built on (verified against eclipse-zenoh 1.10.2):
   hangs the child: services stop through ``ServiceRuntime.stop`` and spawn, never fork.
 * A ``$*`` inside a chunk matches within it: one queryable on ``jobs/{service}-$*/result``
   answers ``get`` on every job id of that service (checked in tests/integration/test_jobs.py).
+* Beyond loopback a site's router listens on ``tls/...`` with user/password authentication
+  (``transport.auth.usrpwd.dictionary_file``, ``user:password`` lines) and access control; a
+  client without the right credentials never opens (``zenoh.open`` raises after its connect
+  timeout), and a message the access control denies is dropped without an error
+  (tests/integration/test_security.py).
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ import sqlite3
 import tempfile
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -93,14 +98,120 @@ VERSION: Final[str] = importlib.metadata.version("latticetwin")
 """The installed package's version, as pyproject.toml names it."""
 
 
+CREDENTIALS_ENV: Final[str] = "LT_CREDENTIALS"
+"""Environment variable naming a credentials file (``role:password`` lines, written by
+``latticetwin certs``); with ``LT_ROLE`` it gives a client its user and password."""
+
+ROLE_ENV: Final[str] = "LT_ROLE"
+"""Environment variable naming the role (the Zenoh username) a client logs in as."""
+
+TLS_CA_ENV: Final[str] = "LT_TLS_CA"
+"""Environment variable naming the CA certificate a client checks the site router's TLS
+certificate against."""
+
+
+class CredentialsError(ValueError):
+    """A credentials file that is missing, malformed, or has no line for the role asked for."""
+
+
+def read_credentials(path: Path, role: str) -> str:
+    """The password of ``role`` in a credentials file of ``role:password`` lines (the format
+    of Zenoh's ``usrpwd.dictionary_file``; blank lines and ``#`` comments are skipped)."""
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise CredentialsError(f"cannot read the credentials file {path}: {exc}") from exc
+    for line in text.splitlines():
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        user, sep, password = line.partition(":")
+        if not sep or not user or not password:
+            raise CredentialsError(f"{path}: a line is not role:password")
+        if user == role:
+            return password
+    raise CredentialsError(f"{path} has no credentials for the role {role!r}")
+
+
+@dataclass(frozen=True)
+class BusSecurity:
+    """TLS, user/password and access control for a site beyond loopback.
+
+    A client names ``ca_certificate`` (to check the router's TLS certificate) and its
+    ``user``/``password``; the router names its ``listen_certificate``/``listen_private_key``,
+    the ``dictionary_file`` of every user's password, and the ``access_control`` section
+    (built by ``deploy.security.access_control``). Paths only: secrets stay in their files.
+    """
+
+    ca_certificate: Path | None = None
+    user: str | None = None
+    password: str | None = field(default=None, repr=False)
+    listen_certificate: Path | None = None
+    listen_private_key: Path | None = None
+    dictionary_file: Path | None = None
+    access_control: Mapping[str, Any] | None = field(default=None, repr=False)
+
+    @classmethod
+    def for_role(
+        cls, credentials: Path, role: str, ca_certificate: Path | None = None
+    ) -> BusSecurity:
+        """A client's security: the role's password from ``credentials``, the site's CA."""
+        return cls(
+            ca_certificate=ca_certificate, user=role, password=read_credentials(credentials, role)
+        )
+
+    def apply(self, cfg: dict[str, Any]) -> None:
+        """Write the ``transport`` and ``access_control`` sections into a Zenoh config."""
+        tls: dict[str, Any] = {}
+        if self.ca_certificate is not None:
+            tls["root_ca_certificate"] = str(self.ca_certificate)
+        if self.listen_certificate is not None and self.listen_private_key is not None:
+            tls["listen_certificate"] = str(self.listen_certificate)
+            tls["listen_private_key"] = str(self.listen_private_key)
+        usrpwd: dict[str, Any] = {}
+        if self.user is not None and self.password is not None:
+            usrpwd["user"] = self.user
+            usrpwd["password"] = self.password
+        if self.dictionary_file is not None:
+            usrpwd["dictionary_file"] = str(self.dictionary_file)
+        transport: dict[str, Any] = {}
+        if tls:
+            transport["link"] = {"tls": tls}
+        if usrpwd:
+            transport["auth"] = {"usrpwd": usrpwd}
+        if transport:
+            cfg["transport"] = transport
+        if self.access_control is not None:
+            cfg["access_control"] = dict(self.access_control)
+
+
+def security_from_env(env: Mapping[str, str] | None = None) -> BusSecurity | None:
+    """A client's security from ``LT_TLS_CA``, ``LT_CREDENTIALS`` and ``LT_ROLE``; None when
+    none of them is set (a loopback site)."""
+    env = os.environ if env is None else env
+    ca, credentials, role = env.get(TLS_CA_ENV), env.get(CREDENTIALS_ENV), env.get(ROLE_ENV)
+    if not (ca or credentials or role):
+        return None
+    if bool(credentials) != bool(role):
+        raise CredentialsError(f"set both {CREDENTIALS_ENV} and {ROLE_ENV}, or neither")
+    if credentials and role:
+        return BusSecurity.for_role(Path(credentials), role, Path(ca) if ca else None)
+    return BusSecurity(ca_certificate=Path(ca) if ca else None)
+
+
 @dataclass(frozen=True)
 class BusConfig:
-    """How to join the bus: mode and explicit endpoints, nothing left to Zenoh's defaults."""
+    """How to join the bus: mode and explicit endpoints, nothing left to Zenoh's defaults.
+
+    ``security`` None means: a client or peer takes it from the environment
+    (``security_from_env``), which is empty on a loopback site; a router has none.
+    """
 
     mode: Mode = "client"
     connect: tuple[str, ...] = (DEFAULT_ROUTER_ENDPOINT,)
     listen: tuple[str, ...] = ()
     connect_timeout_ms: int = CLIENT_CONNECT_TIMEOUT_MS
+    security: BusSecurity | None = None
 
     def to_zenoh(self) -> zenoh.Config:
         cfg: dict[str, Any] = {
@@ -115,12 +226,19 @@ class BusConfig:
         if self.mode in ("client", "peer") and self.connect:
             cfg["connect"]["timeout_ms"] = self.connect_timeout_ms
             cfg["connect"]["exit_on_failure"] = True
+        security = self.security
+        if security is None and self.mode != "router":
+            security = security_from_env()
+        if security is not None:
+            security.apply(cfg)
         return zenoh.Config.from_json5(json.dumps(cfg))
 
 
-def router_config(listen: Sequence[str] = (DEFAULT_ROUTER_ENDPOINT,)) -> BusConfig:
-    """A site router listening on ``listen`` (loopback by default)."""
-    return BusConfig(mode="router", connect=(), listen=tuple(listen))
+def router_config(
+    listen: Sequence[str] = (DEFAULT_ROUTER_ENDPOINT,), security: BusSecurity | None = None
+) -> BusConfig:
+    """A site router listening on ``listen`` (loopback, no TLS, no authentication by default)."""
+    return BusConfig(mode="router", connect=(), listen=tuple(listen), security=security)
 
 
 def open_session(config: BusConfig) -> zenoh.Session:

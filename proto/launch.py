@@ -12,7 +12,18 @@ from pathlib import Path
 
 import zenoh
 
-from proto.bus import DEFAULT_DATA_DIR, DEFAULT_ROUTER_ENDPOINT, BusConfig, ServiceRuntime
+from proto.bus import (
+    CREDENTIALS_ENV,
+    DEFAULT_DATA_DIR,
+    DEFAULT_ROUTER_ENDPOINT,
+    ROLE_ENV,
+    TLS_CA_ENV,
+    BusConfig,
+    BusSecurity,
+    CredentialsError,
+    ServiceRuntime,
+    security_from_env,
+)
 from proto.observe import DEFAULT_METRICS_HOST, configure_logging, logger
 
 
@@ -43,6 +54,37 @@ def add_service_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"the site's data folder; job stores go in <data-dir>/<service>/ "
         f"(default {DEFAULT_DATA_DIR}/, relative to the working directory)",
     )
+    parser.add_argument(
+        "--threads", type=int, default=None, help="handler threads (default: the service's own)"
+    )
+    parser.add_argument(
+        "--tls-ca",
+        type=Path,
+        default=None,
+        help=f"CA certificate the router's TLS certificate is checked against (or ${TLS_CA_ENV})",
+    )
+    parser.add_argument(
+        "--credentials",
+        type=Path,
+        default=None,
+        help=f"credentials file of role:password lines (or ${CREDENTIALS_ENV}); needs --role",
+    )
+    parser.add_argument(
+        "--role", default=None, help=f"the user this service logs in as (or ${ROLE_ENV})"
+    )
+
+
+def security_from_args(args: argparse.Namespace) -> BusSecurity | None:
+    """TLS and credentials from the flags; the environment fills what the flags leave out."""
+    from_env = security_from_env()
+    ca: Path | None = args.tls_ca or (from_env.ca_certificate if from_env else None)
+    if args.credentials is None and args.role is None:
+        if from_env is not None and from_env.user is not None:
+            return BusSecurity(ca, from_env.user, from_env.password)
+        return BusSecurity(ca_certificate=ca) if ca is not None else None
+    if args.credentials is None or args.role is None:
+        raise CredentialsError("--credentials and --role go together")
+    return BusSecurity.for_role(args.credentials, args.role, ca)
 
 
 def bus_from_args(args: argparse.Namespace) -> BusConfig:
@@ -50,6 +92,7 @@ def bus_from_args(args: argparse.Namespace) -> BusConfig:
         mode=args.mode,
         connect=tuple(args.connect or [DEFAULT_ROUTER_ENDPOINT]),
         listen=tuple(args.listen),
+        security=security_from_args(args),
     )
 
 
@@ -90,7 +133,14 @@ def service_main(
     add_service_arguments(parser)
     args = parser.parse_args(argv)
     configure_logging(service)
-    runtime = build(args.site, bus_from_args(args), metrics_port_from_args(args), args.metrics_host)
+    try:
+        bus = bus_from_args(args)
+    except CredentialsError as exc:
+        logger().error("service_failed", reason=str(exc))
+        return 1
+    runtime = build(args.site, bus, metrics_port_from_args(args), args.metrics_host)
     if runtime.data_dir is None:
         runtime.data_dir = data_dir_from_args(args)
+    if args.threads is not None:
+        runtime.threads = args.threads
     return run_or_exit(runtime)
