@@ -16,11 +16,13 @@ from typing import Final
 
 import numpy as np
 from numpy.typing import NDArray
+from prometheus_client import Counter, Gauge, Histogram
 
 from proto.bus import SOLVER_HANDLER_THREADS, BusConfig, ServiceRuntime
 from proto.client import Client
 from proto.errors import ServiceError
 from proto.jobs import ProgressSink
+from proto.observe import JOB_DURATION_BUCKETS_S
 from proto.planner import PATCHES, PATTERN, PLAN, SERVICE, PlanReply, PlanRequest
 from proto.stability import (
     ANALYSE,
@@ -147,15 +149,57 @@ def build(
             scratch.append(tempfile.TemporaryDirectory(prefix="lt-planner-models-"))
         return Path(scratch[0].name)
 
+    registry = runtime.metrics.registry
+    fraction = Gauge(
+        "lt_planner_plan_fraction_done",
+        "Progress of the plan job running now, 0..1 (0 when none has run).",
+        registry=registry,
+    )
+    env_steps = Counter(
+        "lt_planner_env_steps",
+        "Environment steps of patch training, counted when a plan job finishes.",
+        ["strategy"],
+        registry=registry,
+    )
+    patches = Counter(
+        "lt_planner_patches",
+        "Unique patches solved by finished plan jobs.",
+        ["strategy"],
+        registry=registry,
+    )
+    train = Histogram(
+        "lt_planner_train_seconds",
+        "Patch training time of one plan job.",
+        buckets=JOB_DURATION_BUCKETS_S,
+        registry=registry,
+    )
+    plans = Counter(
+        "lt_planner_plans",
+        "Finished plan jobs, by strategy and the checker's verdict (buildable: true or false).",
+        ["strategy", "buildable"],
+        registry=registry,
+    )
+
     def plan(request: PlanRequest, sink: ProgressSink) -> PlanReply:
         oracle = bus_oracle(runtime, request.t_snap_n) if request.certify else None
         judge = bus_judge(runtime, request.t_snap_n) if request.certify else None
         executor = make_executor(request)
+
+        def progress(stage: str, fraction_done: float, message: str = "") -> None:
+            fraction.set(fraction_done)
+            sink(stage, fraction_done, message)
+
         try:
-            with ModelRegistry(data_dir()) as registry:
-                return handle_plan(request, sink, oracle, executor, registry, judge)
+            with ModelRegistry(data_dir()) as models:
+                reply = handle_plan(request, progress, oracle, executor, models, judge)
         finally:
             executor.close()
+        fraction.set(1.0)
+        env_steps.labels(strategy=reply.strategy).inc(reply.env_steps)
+        patches.labels(strategy=reply.strategy).inc(reply.unique_patches)
+        train.observe(reply.train_s)
+        plans.labels(strategy=reply.strategy, buildable=str(reply.buildable).lower()).inc()
+        return reply
 
     runtime.serve(PATTERN, handle_pattern)
     runtime.serve(PATCHES, handle_patches)
