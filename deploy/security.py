@@ -11,8 +11,8 @@ username, policies; a deny rule wins over an allow rule; anything unmatched is d
 role           may
 =============  ==========================================================================
 viewer         query read-only procedures and fetch job results; subscribe; watch liveliness
-operator       what a viewer may, and start jobs (``plan``, ``evolve``, ``build``, ...) and
-               stop the site
+operator       what a viewer may, and start jobs (``plan``, ``evolve``, ``build``, ...),
+               stop the site and call the bridge's link procedures (``send``, ``link``, ...)
 service        serve its procedures (queryables, liveliness token), publish events and job
                progress, call any procedure (the evolver runs the planner's ``plan`` job)
 fleet, twin    what a service may, and publish robot commands
@@ -43,7 +43,6 @@ from deploy.sitefile import (
 )
 from proto import keys
 from proto.bus import BusSecurity
-from proto.site import DOWN
 
 CA_DAYS: Final[int] = 3650
 CERT_DAYS: Final[int] = 825
@@ -54,6 +53,16 @@ PASSWORD_BYTES: Final[int] = 24
 
 ROBOT_COMMAND_SERVICES: Final[tuple[str, ...]] = ("fleet", "twin")
 """Services whose ``evt/robots/**`` topics drive robots."""
+
+OPERATOR_PROCEDURES: Final[tuple[tuple[str, str], ...]] = (
+    ("site", "down"),
+    ("bridge", "send"),
+    ("bridge", "link"),
+    ("bridge", "dry_run"),
+    ("bridge", "resume"),
+)
+"""(service, procedure) that act on the site or a robot link rather than read: besides every
+job procedure, only operators (and services) may call them."""
 
 _ALL_MESSAGES: Final[list[str]] = [
     "put",
@@ -192,7 +201,7 @@ def access_control(site: str) -> dict[str, Any]:
     operator_only = sorted(
         {keys.rpc(site, d.procedure.service, d.procedure.name) for d in declared_procedures()
          if d.is_job}
-        | {keys.rpc(site, DOWN.service, DOWN.name)}
+        | {keys.rpc(site, service, name) for service, name in OPERATOR_PROCEDURES}
     )  # fmt: skip
     robot_commands = [f"{keys.evt(site, s, 'robots')}/**" for s in ROBOT_COMMAND_SERVICES]
     observe = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]

@@ -207,3 +207,17 @@ def test_port_in_use_and_dead_service_are_clear_errors(site: Site, tmp_path: Pat
     with pytest.raises(SiteError, match="no_such_service exited"):
         broken.start()
     assert not broken.processes, "a failed start must stop what it started"
+
+
+def test_api_reference_python_example_runs_against_the_site(site: Site) -> None:
+    """The zenoh-python snippet of docs/API.md, pointed at this site, prints the cell count."""
+    text = (REPO_ROOT / "docs" / "API.md").read_text()
+    snippet = text.split("```python\n", 1)[1].split("```", 1)[0]
+    snippet = snippet.replace("tcp/127.0.0.1:7447", site.endpoint).replace(
+        "lt/local/", f"lt/{SITE}/"
+    )
+    run = subprocess.run(
+        [sys.executable, "-c", snippet], capture_output=True, text=True, timeout=60, cwd=REPO_ROOT
+    )
+    assert run.returncode == 0, run.stderr
+    assert int(run.stdout.strip()) > 0
