@@ -13,7 +13,15 @@ from pathlib import Path
 
 import zenoh
 
-from deploy import cli_evolver, cli_planner, cli_site, cli_stability, cli_twin, cli_voxel
+from deploy import (
+    cli_bridge,
+    cli_evolver,
+    cli_planner,
+    cli_site,
+    cli_stability,
+    cli_twin,
+    cli_voxel,
+)
 from deploy.cli_common import CliError, add_command, emit
 from deploy.site import SiteError
 from proto.errors import LatticeTwinError
@@ -43,6 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     cli_planner.add_commands(subs)
     cli_evolver.add_commands(subs)
     cli_twin.add_commands(subs)
+    cli_bridge.add_commands(subs)
     p = add_command(
         subs,
         "demo",

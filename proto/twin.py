@@ -256,3 +256,48 @@ BUILD: Final = JobProcedure(SERVICE, "build", BuildRequest, BuildReply)
 ``BuildReply``."""
 ROBOT_TOPIC: Final[str] = "robots"
 """Event topic of the build's robot states: ``evt(site, "twin", "robots", robot)``."""
+
+
+class MacrosRequest(Message):
+    """The macro table (§5.3.2's ``gen_macros.py``); ``known_library_key``: the key of a table
+    the caller holds, answered ``unchanged`` (without macros, and without compiling) if it is
+    still the library's."""
+
+    known_library_key: str | None = None
+
+
+class MacroPoses(Message):
+    """One macro: a compiled clip's keyframe poses, (22, 5) float64 twin-frame radians θ0-θ4,
+    played over ``duration_s`` (the action's move time, 9.0 s, §6.5.1)."""
+
+    action: str
+    payload: Literal["empty", "carrying"]
+    parity: Literal["a", "b"]
+    entry_split_half: int
+    duration_s: float
+    joint_angles_rad: Array
+
+
+class MacroMissing(Message):
+    """A clip variant with no macro: its IK failed validation (the reason), never dropped."""
+
+    action: str
+    payload: Literal["empty", "carrying"]
+    parity: Literal["a", "b"]
+    entry_split_half: int
+    reason: str
+
+
+class MacrosReply(Message):
+    """Every validated clip as a macro, and every variant that has none, with why."""
+
+    model_hash: str
+    library_key: str
+    unchanged: bool
+    actions: list[str]
+    macros: list[MacroPoses]
+    missing: list[MacroMissing]
+
+
+MACROS: Final = Procedure(SERVICE, "macros", MacrosRequest, MacrosReply)
+"""The macro table generated from the validated clip library (never hand-kept)."""

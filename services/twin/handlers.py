@@ -23,6 +23,10 @@ from proto.twin import (
     FootState,
     IkReply,
     IkRequest,
+    MacroMissing,
+    MacroPoses,
+    MacrosReply,
+    MacrosRequest,
     PathReply,
     PathRequest,
     PathStep,
@@ -37,7 +41,7 @@ from services.twin.clip_validation import ValidationReport
 from services.twin.clips import ClipLibrary
 from services.twin.families import FAMILIES
 from services.twin.kinematics import fk, flat_pose, ik
-from services.twin.locomotion import ACTIONS, FAMILY_COUNTS
+from services.twin.locomotion import ACTIONS, BY_NAME, FAMILY_COUNTS
 from services.twin.placement import choose_placement
 from services.twin.robot import default_robot, model_hash
 from services.twin.stagger import solid_cube_blocks
@@ -282,5 +286,49 @@ def handle_build(request: BuildRequest, progress: ProgressFn) -> BuildReply:
                 cells=np.asarray(e.cells, dtype=np.int32).reshape(-1, 3),
             )
             for e in result.events
+        ],
+    )
+
+
+def handle_macros(
+    request: MacrosRequest, library_key: str, library: Callable[[], ClipLibrary]
+) -> MacrosReply:
+    """The macro table of §5.3.2 from the validated clip library: one macro per passing clip
+    (its keyframe poses and its action's move time), every failed clip named with its reason.
+    ``library`` compiles (or loads) the library; it is not called when the caller's table is
+    still the library's (``known_library_key``)."""
+    actions = [a.name for a in ACTIONS]
+    if request.known_library_key == library_key:
+        return MacrosReply(
+            model_hash=model_hash(), library_key=library_key, unchanged=True, actions=actions,
+            macros=[], missing=[],
+        )  # fmt: skip
+    lib = library()
+    return MacrosReply(
+        model_hash=model_hash(),
+        library_key=lib.key,
+        unchanged=False,
+        actions=actions,
+        macros=[
+            MacroPoses(
+                action=c.action,
+                payload=c.payload,
+                parity=c.parity,
+                entry_split_half=c.entry_split_half,
+                duration_s=BY_NAME[c.action].duration_s,
+                joint_angles_rad=np.asarray(c.q_rad, dtype=np.float64),
+            )
+            for c in lib.clips
+            if c.ok
+        ],
+        missing=[
+            MacroMissing(
+                action=c.action,
+                payload=c.payload,
+                parity=c.parity,
+                entry_split_half=c.entry_split_half,
+                reason=c.reason or "failed validation",
+            )
+            for c in lib.failed
         ],
     )

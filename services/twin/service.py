@@ -5,7 +5,8 @@ simulates one structure's build and then plays its timeline, publishing every ro
 ``lt/{site}/@v1/twin/evt/robots/{robot}``. ``catalog`` reports the compiled clip
 library of §4.3 and its validation: the library is compiled on the first call (about 20 s)
 and cached under ``<data-dir>/twin/clips`` by a hash of the model, so later calls and
-restarts load it in milliseconds.
+restarts load it in milliseconds. ``macros`` answers the bridge's macro table (§5.3.2) from
+the same library.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from proto.twin import (
     CATALOG,
     FK,
     IK,
+    MACROS,
     PATH,
     PLACE,
     ROBOT_TOPIC,
@@ -33,8 +35,10 @@ from proto.twin import (
     BuildReply,
     BuildRequest,
     CatalogReply,
+    MacrosReply,
+    MacrosRequest,
 )
-from services.twin.clip_cache import load_or_compile
+from services.twin.clip_cache import library_key, load_or_compile
 from services.twin.clip_validation import ValidationReport, validate
 from services.twin.clips import ClipLibrary
 from services.twin.handlers import (
@@ -43,6 +47,7 @@ from services.twin.handlers import (
     handle_catalog,
     handle_fk,
     handle_ik,
+    handle_macros,
     handle_path,
     handle_place,
 )
@@ -78,6 +83,11 @@ def build(
     def catalog(request: Empty) -> CatalogReply:
         return handle_catalog(request, *library())
 
+    def macros(request: MacrosRequest) -> MacrosReply:
+        with ROBOT_LOCK:
+            key = library_key()
+        return handle_macros(request, key, lambda: library()[0])
+
     def build_job(request: BuildRequest, sink: ProgressSink) -> BuildReply:
         reply = handle_build(request, sink)
         session = runtime.session
@@ -94,6 +104,7 @@ def build(
     runtime.serve(FK, handle_fk)
     runtime.serve(IK, handle_ik)
     runtime.serve(CATALOG, catalog)
+    runtime.serve(MACROS, macros)
     runtime.serve(PATH, handle_path)
     runtime.serve(PLACE, handle_place)
     runtime.serve_job(BUILD, build_job)

@@ -8,12 +8,25 @@ import json
 import numpy as np
 import pytest
 
+import proto.bridge
 import proto.evolver
 import proto.planner
 import proto.site
 import proto.stability
 import proto.voxeliser
 from proto import codec
+from proto.bridge import (
+    BridgeEvent,
+    BridgeStatus,
+    DryRunRequest,
+    LinkRequest,
+    LinkStatus,
+    MacroCommand,
+    MacroTableInfo,
+    RobotRequest,
+    SendReply,
+    SendRequest,
+)
 from proto.errors import DecodeError
 from proto.evolver import (
     EvolveReply,
@@ -76,6 +89,10 @@ from proto.twin import (
     FootState,
     IkReply,
     IkRequest,
+    MacroMissing,
+    MacroPoses,
+    MacrosReply,
+    MacrosRequest,
     PathReply,
     PathRequest,
     PathStep,
@@ -202,6 +219,25 @@ ROBOT_EVENT = RobotEvent(
 VALIDATION = ClipValidation(
     runs=8, runs_passed=8, actions=1, clips=2, keyframes_checked=176, worst_error_mm=0.001,
     branch_jumps=0, failures=[],
+)  # fmt: skip
+
+MACRO_POSES = MacroPoses(
+    action="goForward", payload="empty", parity="a", entry_split_half=0, duration_s=9.0,
+    joint_angles_rad=np.zeros((22, 5)),
+)  # fmt: skip
+MACRO_MISSING = MacroMissing(
+    action="turnLeft", payload="carrying", parity="b", entry_split_half=0, reason="ik"
+)
+MACRO_COMMAND = MacroCommand(action="goForward", payload="carrying", parity="b")
+LINK_STATUS = LinkStatus(
+    robot="milabot-1", twin_robot=0, url="ws://127.0.0.1:8765", hardware=True, dry_run=False,
+    connected=True, paused=False, queue_depth=2, in_flight=1, last_seq=9, last_acked_seq=7,
+    counts={"sent": 9, "acked": 7}, no_macro={"pickup": 1}, reconnects=0, last_error="",
+    robot_table_tag="cdcdcdcdcdcdcdcd",
+)  # fmt: skip
+MACRO_TABLE_INFO = MacroTableInfo(
+    loaded=True, model_hash="ab" * 32, library_key="cd" * 32, macros=264, actions=62, missing=[],
+    from_cache=False,
 )  # fmt: skip
 
 EXAMPLES: dict[type[Message], Message] = {
@@ -483,6 +519,43 @@ EXAMPLES: dict[type[Message], Message] = {
     StructureMeshReply: StructureMeshReply(
         name="arche", file_type="stl", mesh=b"\x00" * 84, n_triangles=0
     ),
+    MacrosRequest: MacrosRequest(known_library_key="cd" * 32),
+    MacroPoses: MACRO_POSES,
+    MacroMissing: MACRO_MISSING,
+    MacrosReply: MacrosReply(
+        model_hash="ab" * 32,
+        library_key="cd" * 32,
+        unchanged=False,
+        actions=["goForward"],
+        macros=[MACRO_POSES],
+        missing=[MACRO_MISSING],
+    ),
+    MacroCommand: MACRO_COMMAND,
+    LinkRequest: LinkRequest(
+        robot="milabot-1",
+        url="ws://127.0.0.1:8765",
+        token="t",
+        hardware=True,
+        twin_robot=0,
+        calibration_zero_rad=[0.0, 0.1, 0.0, 0.0, 0.0],
+    ),
+    RobotRequest: RobotRequest(robot="milabot-1"),
+    DryRunRequest: DryRunRequest(robot="milabot-1", on=False),
+    SendRequest: SendRequest(robot="milabot-1", macro=MACRO_COMMAND),
+    SendReply: SendReply(robot="milabot-1", seq=3, outcome="sent", reason="queued"),
+    LinkStatus: LINK_STATUS,
+    MacroTableInfo: MACRO_TABLE_INFO,
+    BridgeStatus: BridgeStatus(robots=[LINK_STATUS], macro_table=MACRO_TABLE_INFO),
+    BridgeEvent: BridgeEvent(
+        robot="milabot-1",
+        kind="acked",
+        seq=3,
+        action="goForward",
+        detail="done",
+        latency_s=0.01,
+        source_time_s=18.0,
+        time_unix_s=1.8e9,
+    ),
     LiveService: LiveService(service="voxeliser", instance="h-1"),
     SiteStatus: SiteStatus(
         site="local",
@@ -505,6 +578,7 @@ def _all_message_types() -> set[type[Message]]:
 
 def test_every_message_type_has_an_example() -> None:
     assert proto.site and proto.voxeliser and proto.planner and proto.evolver  # registered
+    assert proto.bridge
     assert _all_message_types() <= set(EXAMPLES), "add an example for each new message type"
 
 
