@@ -19,7 +19,7 @@ from tqdm import tqdm
 
 from deploy.cli_common import CliError, add_command, add_common, emit, site_client
 from deploy.scrape import scrape_config
-from deploy.security import generate_certs, router_names
+from deploy.security import generate_certs, router_config_text, router_names
 from deploy.site import Site
 from deploy.sitefile import ROLES, load_site
 from deploy.units import host_units
@@ -197,6 +197,13 @@ def cmd_systemd(args: argparse.Namespace) -> None:
     )
 
 
+def cmd_router_config(args: argparse.Namespace) -> None:
+    text = router_config_text(load_site(args.site))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(text)
+    emit(args, {"file": str(args.out)}, f"router configuration in {args.out}")
+
+
 def cmd_prometheus(args: argparse.Namespace) -> None:
     text = scrape_config(load_site(args.site))
     args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -275,6 +282,17 @@ def add_commands(subs: Any) -> None:
     p.add_argument("--host", default=None, help="the host (default: the site's only one)")
     p.add_argument("--out", type=Path, required=True, help="folder for the unit files")
     p.add_argument("--json", action="store_true", help="print the files written as JSON")
+
+    p = add_command(
+        subs,
+        "router-config",
+        "write the Zenoh configuration the site's router opens with (TLS, users, access control)",
+        "latticetwin router-config --site deploy/sites/village-example.toml --out router.json5",
+        cmd_router_config,
+    )
+    p.add_argument("--site", type=Path, required=True, help="the site file")
+    p.add_argument("--out", type=Path, required=True, help="the JSON5 file to write")
+    p.add_argument("--json", action="store_true", help="print the file written as JSON")
 
     p = add_command(
         subs,

@@ -214,6 +214,10 @@ class BusConfig:
     security: BusSecurity | None = None
 
     def to_zenoh(self) -> zenoh.Config:
+        return zenoh.Config.from_json5(json.dumps(self.to_dict()))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The Zenoh configuration as JSON-able data (what ``to_zenoh`` opens)."""
         cfg: dict[str, Any] = {
             "mode": self.mode,
             "connect": {"endpoints": list(self.connect)},
@@ -231,7 +235,7 @@ class BusConfig:
             security = security_from_env()
         if security is not None:
             security.apply(cfg)
-        return zenoh.Config.from_json5(json.dumps(cfg))
+        return cfg
 
 
 def router_config(

@@ -17,6 +17,7 @@ COMMANDS = [
     ["certs"],
     ["systemd"],
     ["prometheus"],
+    ["router-config"],
     ["voxelise"],
     ["structures"],
     ["structures", "list"],

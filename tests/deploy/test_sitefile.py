@@ -8,9 +8,11 @@ import subprocess
 from pathlib import Path
 
 import pytest
+import zenoh
 
 from deploy.cli import main as cli_main
-from deploy.security import access_control, router_names
+from deploy.scrape import scrape_config
+from deploy.security import access_control, router_config_text, router_names
 from deploy.site import Site, services_with_process
 from deploy.sitefile import LOCAL_SITE, SITES_DIR, SiteFileError, load_site
 from deploy.units import host_units
@@ -168,3 +170,16 @@ def test_access_control_classes_every_job_as_operator_only() -> None:
     denied = next(p for p in acl["policies"] if p["rules"] == ["robot-commands"])
     assert sorted(denied["subjects"]) == ["operator", "service", "viewer"]
     assert acl["default_permission"] == "deny"
+
+
+@pytest.mark.parametrize("site_file", sorted(SITES_DIR.glob("*.toml")), ids=lambda p: p.stem)
+def test_committed_router_and_scrape_files_are_up_to_date(site_file: Path) -> None:
+    site = load_site(site_file)
+    router = REPO_ROOT / "deploy" / "router" / f"{site_file.stem}.json5"
+    scrape = REPO_ROOT / "deploy" / "prometheus" / f"{site_file.stem}.yml"
+    regenerate = f"latticetwin router-config / prometheus --site {site_file.name}"
+    assert router.read_text() == router_config_text(site), f"stale: {regenerate}"
+    assert scrape.read_text() == scrape_config(site), f"stale: {regenerate}"
+    zenoh.Config.from_json5(router.read_text())  # the real library accepts every section
+    secured = "access_control" in router.read_text()
+    assert secured == site.secured
