@@ -9,7 +9,8 @@
     [robots.NAME]     url, token_file or token_env, hardware, calibration_zero_rad (the bridge's)
 
 Relative paths are relative to the working directory the site is started from, as the data
-folder always was. Secrets never sit in a site file: only the paths of the files holding them.
+folder always was, except a robot's ``token_file``, which the bridge reads relative to the
+site file's folder. Secrets never sit in a site file: only the paths of the files holding them.
 """
 
 from __future__ import annotations

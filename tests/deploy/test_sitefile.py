@@ -183,3 +183,17 @@ def test_committed_router_and_scrape_files_are_up_to_date(site_file: Path) -> No
     zenoh.Config.from_json5(router.read_text())  # the real library accepts every section
     secured = "access_control" in router.read_text()
     assert secured == site.secured
+
+
+def test_the_bridge_reads_the_example_sites_robots(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    robots_module = pytest.importorskip("services.bridge.robots")
+    token = tmp_path / "milabot-1.token"
+    token.write_text("secret-1\n")
+    text = VILLAGE.read_text().replace("/etc/latticetwin/milabot-1.token", str(token))
+    path = tmp_path / "site.toml"
+    path.write_text(text)
+    monkeypatch.setenv("LT_MILABOT_2_TOKEN", "secret-2")
+    robots = robots_module.load_robots(path)
+    assert len(robots) == len(load_site(path).robots) == 2
