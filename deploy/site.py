@@ -114,7 +114,6 @@ class Site:
         self._watch: zenoh.Session | None = None
         self._queryables: list[zenoh.Queryable[None]] = []
         self._logs: list[IO[bytes]] = []
-        self._lock = threading.Lock()
         self._supervisor: threading.Thread | None = None
         self._stopping = threading.Event()
         self.restarts: dict[str, int] = {}
@@ -264,25 +263,24 @@ class Site:
         due: dict[str, float] = {}
         while not self._stopping.wait(0.2):
             now = time.monotonic()
-            with self._lock:
-                for service, proc in list(self.processes.items()):
-                    if proc.poll() is None:
-                        continue
-                    if service not in due:
-                        if now - started[service] > RESTART_STABLE_S:
-                            backoff[service] = RESTART_BACKOFF_S
-                        due[service] = now + backoff[service]
-                        self._note(
-                            f"{service} exited with code {proc.returncode}; "
-                            f"restarting in {backoff[service]:g} s"
-                        )
-                    elif now >= due[service]:
-                        del due[service]
-                        self.processes[service] = self._spawn(service)
-                        started[service] = now
-                        backoff[service] = min(2 * backoff[service], RESTART_BACKOFF_MAX_S)
-                        self.restarts[service] = self.restarts.get(service, 0) + 1
-                        self._note(f"{service} restarted (pid {self.processes[service].pid})")
+            for service, proc in list(self.processes.items()):
+                if proc.poll() is None:
+                    continue
+                if service not in due:
+                    if now - started[service] > RESTART_STABLE_S:
+                        backoff[service] = RESTART_BACKOFF_S
+                    due[service] = now + backoff[service]
+                    self._note(
+                        f"{service} exited with code {proc.returncode}; "
+                        f"restarting in {backoff[service]:g} s"
+                    )
+                elif now >= due[service]:
+                    del due[service]
+                    self.processes[service] = self._spawn(service)
+                    started[service] = now
+                    backoff[service] = min(2 * backoff[service], RESTART_BACKOFF_MAX_S)
+                    self.restarts[service] = self.restarts.get(service, 0) + 1
+                    self._note(f"{service} restarted (pid {self.processes[service].pid})")
 
     def _note(self, line: str) -> None:
         """One supervisor line in the site's log (stderr without a log folder)."""
