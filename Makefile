@@ -36,6 +36,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/planner.py
 	$(BIN)/python bench/evolver.py
 	$(BIN)/python bench/twin.py
+	$(BIN)/python bench/bridge.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache

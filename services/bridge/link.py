@@ -84,6 +84,10 @@ class LinkCounts:
     no_macro: collections.Counter[str] = field(default_factory=collections.Counter)
 
 
+_WAKE: object = object()
+"""The inbox item that only wakes the worker (a command queued, a resume, new settings)."""
+
+
 class _LinkLost(Exception):
     """The connection is gone (closed, silent, or refused): reconnect."""
 
@@ -111,6 +115,9 @@ class Link:
         self._last_acked = 0
         self._stop = threading.Event()
         self._wake = threading.Event()
+        self._inbox: queue.Queue[tuple[object, object]] = queue.Queue()
+        """What wakes a connected worker: (WAKE, None) from the sender's side, or (the
+        connection's token, frame or ConnectionClosed) from that connection's reader thread."""
         self._thread = threading.Thread(
             target=self._work, name=f"bridge-link-{config.name}", daemon=True
         )
@@ -121,6 +128,7 @@ class Link:
         self.last_error = ""
         self.robot_table_tag = ""
         self._reset = False
+        self._woken = False
         labels = {"robot": config.name}
         metrics.link_up.labels(**labels).set(0)
         metrics.queue_depth.labels(**labels).set(0)
@@ -153,7 +161,7 @@ class Link:
                              queue_limit=self._queue.maxsize)  # fmt: skip
             detail = f"queue of {self._queue.maxsize} full: command refused"
             self.on_event(name, "backpressure", action=action, detail=detail)
-        self._wake.set()
+        self._nudge()
         return reply
 
     def no_macro(self, action: str, reason: str, source_time_s: float | None = None) -> None:
@@ -168,7 +176,7 @@ class Link:
     def resume(self) -> None:
         """Send RESUME ahead of every queued command."""
         self._control.append(ControlPacket(RESUME))
-        self._wake.set()
+        self._nudge()
 
     def reconfigure(self, config: RobotConfig) -> None:
         """New settings (url, token, hardware, dry run); a changed url or token reconnects."""
@@ -176,7 +184,7 @@ class Link:
             old, self.config = self.config, config
         if (old.url, old.token, old.hardware) != (config.url, config.token, config.hardware):
             self._reset = True
-        self._wake.set()
+        self._nudge()
 
     def status(self) -> LinkStatus:
         with self._lock:
@@ -212,11 +220,19 @@ class Link:
 
     def stop(self, timeout_s: float = 5.0) -> None:
         self._stop.set()
-        self._wake.set()
+        self._nudge()
         if self._thread.is_alive():
             self._thread.join(timeout_s)
 
     # -- the worker ------------------------------------------------------------------------------
+
+    def _nudge(self) -> None:
+        self._wake.set()
+        with self._lock:  # at most one wake waits in the inbox, however many commands arrive
+            if self._woken:
+                return
+            self._woken = True
+        self._inbox.put((_WAKE, None))
 
     def _count(self, outcome: Outcome) -> None:
         self.counts.by_outcome[outcome] += 1
@@ -315,7 +331,7 @@ class Link:
         self._acknowledge_through(hello.last_done_seq, via="hello")
 
     def _recv(self, conn: ClientConnection, timeout_s: float) -> Any:
-        """The next well-formed packet, None on timeout; a malformed one is logged and dropped."""
+        """The next well-formed packet, None on timeout (before the reader thread starts)."""
         deadline = time.monotonic() + timeout_s
         while True:
             try:
@@ -324,15 +340,9 @@ class Link:
                 return None
             except ConnectionClosed as exc:
                 raise _LinkLost(f"connection closed: {exc}") from exc
-            try:
-                return decode_packet(frame)
-            except PacketError as exc:
-                size = len(frame)
-                logger().warning("bridge_bad_packet", robot=self.config.name, reason=str(exc),
-                                 size=size)  # fmt: skip
-                self.on_event(self.config.name, "bad_packet", detail=str(exc))
-                if time.monotonic() >= deadline:
-                    return None
+            packet = self._decode(frame)
+            if packet is not None or time.monotonic() >= deadline:
+                return packet
 
     def _send(self, conn: ClientConnection, frame: bytes) -> None:
         try:
@@ -340,44 +350,85 @@ class Link:
         except ConnectionClosed as exc:
             raise _LinkLost(f"connection closed: {exc}") from exc
 
+    def _read(self, conn: ClientConnection, token: object) -> None:
+        """One connection's reader: every frame into the inbox, then how it closed."""
+        try:
+            for frame in conn:
+                self._inbox.put((token, frame))
+        except ConnectionClosed as exc:
+            self._inbox.put((token, exc))
+            return
+        self._inbox.put((token, ConnectionClosed(None, None)))
+
     def _serve(self, conn: ClientConnection) -> None:
-        """Send, resend and hear acknowledgements until the link is lost or stopped."""
-        for command in list(self._unacked.values()):  # resend, in order, what is not DONE
-            self._send(conn, encode_packet(command.packet))
-        heard_s = sent_s = time.monotonic()
-        while not self._stop.is_set():
-            config = self.config
-            if self._reset or config.dry_run or not config.hardware:
-                self._reset = False
-                return
-            while self._control:
-                self._send(conn, encode_packet(self._control.popleft()))
-                sent_s = time.monotonic()
-            while len(self._unacked) < settings.IN_FLIGHT_WINDOW:
-                try:
-                    command = self._queue.get_nowait()
-                except queue.Empty:
-                    break
-                with self._lock:
-                    self._unacked[command.seq] = command
+        """Send, resend and hear acknowledgements until the link is lost or stopped: all state
+        changes happen on this thread; a reader thread only hands it the connection's frames."""
+        token = object()
+        reader = threading.Thread(target=self._read, args=(conn, token), daemon=True,
+                                  name=f"bridge-read-{self.config.name}")  # fmt: skip
+        reader.start()
+        try:
+            for command in list(self._unacked.values()):  # resend, in order, what is not DONE
                 self._send(conn, encode_packet(command.packet))
-                sent_s = time.monotonic()
-                with self._lock:
-                    if not command.sent:
-                        command.sent = True
-                        self._count("sent")
-                self.on_event(config.name, "sent", seq=command.seq, action=command.action,
-                              source_time_s=command.source_time_s)  # fmt: skip
-            packet = self._recv(conn, settings.POLL_S)
-            now = time.monotonic()
-            if packet is not None:
-                heard_s = now
-                self._handle(packet)
-            elif now - heard_s > settings.HEARTBEAT_TIMEOUT_S:
-                raise _LinkLost(f"the robot was silent for {settings.HEARTBEAT_TIMEOUT_S:g} s")
-            if now - sent_s > settings.HEARTBEAT_INTERVAL_S:
-                self._send(conn, encode_packet(ControlPacket(HEARTBEAT)))
-                sent_s = now
+            heard_s = sent_s = time.monotonic()
+            while not self._stop.is_set():
+                config = self.config
+                if self._reset or config.dry_run or not config.hardware:
+                    self._reset = False
+                    return
+                while self._control:
+                    self._send(conn, encode_packet(self._control.popleft()))
+                    sent_s = time.monotonic()
+                while len(self._unacked) < settings.IN_FLIGHT_WINDOW:
+                    try:
+                        command = self._queue.get_nowait()
+                    except queue.Empty:
+                        break
+                    with self._lock:
+                        self._unacked[command.seq] = command
+                    self._send(conn, encode_packet(command.packet))
+                    sent_s = time.monotonic()
+                    with self._lock:
+                        if not command.sent:
+                            command.sent = True
+                            self._count("sent")
+                    self.on_event(config.name, "sent", seq=command.seq, action=command.action,
+                                  source_time_s=command.source_time_s)  # fmt: skip
+                now = time.monotonic()
+                wait_s = min(sent_s + settings.HEARTBEAT_INTERVAL_S,
+                             heard_s + settings.HEARTBEAT_TIMEOUT_S) - now  # fmt: skip
+                try:
+                    source, item = self._inbox.get(timeout=max(0.0, wait_s))
+                except queue.Empty:
+                    source, item = None, None
+                now = time.monotonic()
+                if source is _WAKE:
+                    with self._lock:
+                        self._woken = False
+                elif source is token:
+                    if isinstance(item, ConnectionClosed):
+                        raise _LinkLost(f"connection closed: {item}")
+                    heard_s = now
+                    packet = self._decode(item)
+                    if packet is not None:
+                        self._handle(packet)
+                if now - heard_s > settings.HEARTBEAT_TIMEOUT_S:
+                    raise _LinkLost(f"the robot was silent for {settings.HEARTBEAT_TIMEOUT_S:g} s")
+                if now - sent_s >= settings.HEARTBEAT_INTERVAL_S:
+                    self._send(conn, encode_packet(ControlPacket(HEARTBEAT)))
+                    sent_s = now
+        finally:
+            conn.close()
+            reader.join(settings.CONNECT_TIMEOUT_S)
+
+    def _decode(self, frame: object) -> Any:
+        """A frame's packet, or None: a malformed one is logged, reported and dropped."""
+        try:
+            return decode_packet(frame)  # type: ignore[arg-type]
+        except PacketError as exc:
+            logger().warning("bridge_bad_packet", robot=self.config.name, reason=str(exc))
+            self.on_event(self.config.name, "bad_packet", detail=str(exc))
+            return None
 
     def _handle(self, packet: Any) -> None:
         name = self.config.name

@@ -32,7 +32,8 @@ HEARTBEAT_TIMEOUT_S: Final[float] = 4.0
 reconnected: four missed heartbeats, as Zenoh's own lease/keep-alive ratio."""
 
 POLL_S: Final[float] = 0.02
-"""Longest a link's worker waits on the socket before it looks at its queue again."""
+"""Longest a link's worker sleeps on its queue in dry-run mode, or with its link off, before
+it looks at its settings again (a connected worker wakes at once on a command or a frame)."""
 
 MACRO_FETCH_RETRY_S: Final[float] = 1.0
 """Wait between asks for the twin's macro table while the twin is not on the bus."""
