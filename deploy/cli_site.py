@@ -150,10 +150,9 @@ def cmd_status(args: argparse.Namespace) -> None:
 
 
 def cmd_router(args: argparse.Namespace) -> None:
+    """``up`` for the router's host with no services: what the router's systemd unit runs."""
+    args.host = load_site(Path(args.site)).router.host
     args.only_router = True
-    args.host = None
-    site_file = load_site(Path(args.site))
-    args.host = site_file.router.host
     args.detach = False
     cmd_up(args)
 
