@@ -218,8 +218,9 @@ def cmd_build(args: argparse.Namespace) -> None:
         reply = run_job_with_bar(client, BUILD, request, f"build {request.name}", args)
     minutes = reply.sim_time_s / 60.0
     human = (
-        f"{reply.name}: {reply.placements_done} of {reply.blocks} blocks placed "
-        f"({len(reply.failed)} failed, {reply.supports_placed} climb plates) by {args.robots} "
+        f"{reply.name}: {reply.placements_done} of {reply.placements_planned} placements made "
+        f"({reply.blocks} blocks in the sequence, a chain placed as its members; "
+        f"{len(reply.failed)} failed, {reply.supports_placed} climb plates) by {args.robots} "
         f"robot(s); {reply.total_moves} moves, {reply.moves_per_placement:.1f} per placement, "
         f"simulated {minutes:.1f} min ({reply.sim_s_per_placement:.1f} s per placement); "
         f"planned in {reply.planning_wall_s:.1f} s"

@@ -229,10 +229,13 @@ class RobotEvent(Message):
 
 class BuildReply(Message):
     """What the build did: blocks placed and failed (each with its reason), moves, the
-    simulated clock, planning time, and the timeline."""
+    simulated clock, planning time, and the timeline. blocks: the sequence's entries;
+    placements_planned: the placements they take (a chain is placed as its 2x4x2 members, one
+    placement each); placements_done: those made."""
 
     name: str
     blocks: int
+    placements_planned: int
     placements_done: int
     supports_placed: int
     failed: list[str]

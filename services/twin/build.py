@@ -8,9 +8,10 @@ the robot whose turn it is (round-robin, one robot moving at a time on one simul
    pad flush against one face of the structure's footprint (robot r takes
    ``BuildSettings.stock_faces[r % len]``), centred on it, the robot standing on it facing the
    structure with the stock presented behind it. The pad is the *climb column* of Fig. 5.3d:
-   before a block whose lowest course is k, a robot whose pad is lower first raises it with a
-   2x2 climb plate it places like any block (a *support*), so the pad top stays flush with
-   the working course and the robot never has to climb more than the catalog's risers;
+   before a block whose top course is k, a robot whose pad is lower first raises it with 2x2
+   climb plates it places like any block (*supports*), so the pad top stays flush with the
+   working course (a voxel above the bottom of a two-course block) and the robot never has to
+   climb more than the catalog's risers;
 2. **pickup** from behind, a fixed gesture (``PICKUP_MOVES``, ``PICKUP_S``);
 3. **walk**, carrying, and **place**: ``choose_placement`` picks the family against the world
    as built so far plus the other robots' bodies and plans the walk; every carried
@@ -45,7 +46,7 @@ from services.twin.placement import (
     symmetry_period,
     walk_stances,
 )
-from services.twin.stagger import Cell, auto_order, cells_of, stagger_order
+from services.twin.stagger import Cell, auto_order, cells_of, expand_chains, stagger_order
 from services.twin.stance import Goal, PlanSettings, Step, plan
 from services.twin.timeline import BuildResult, Event, EventKind, FailedBlock, Placement
 from services.twin.world import (
@@ -339,28 +340,34 @@ def build_structure(
     blocks: Sequence[BlockPlacement], robots: int = 1, settings: BuildSettings | None = None
 ) -> BuildResult:
     """Build ``blocks`` with ``robots`` robots taking turns (module docstring); every block is
-    placed or reported in ``failed``, never raised."""
+    placed or reported in ``failed``, never raised. A chain is placed as its members
+    (``stagger.expand_chains``), each one placement of the chain's sequence index."""
     t0 = time.perf_counter()
     s = settings or BuildSettings()
     if robots < 1:
         raise ValueError(f"a build needs at least one robot, not {robots}")
-    base = auto_order(blocks) if s.order == "auto" else list(range(len(blocks)))
-    order = [base[i] for i in stagger_order([blocks[i] for i in base])] if s.stagger_pass else base
-    ex = _Executor(blocks, robots, s)
+    units, source = expand_chains(blocks)
+    base = auto_order(units) if s.order == "auto" else list(range(len(units)))
+    order = [base[i] for i in stagger_order([units[i] for i in base])] if s.stagger_pass else base
+    ex = _Executor(units, robots, s)
     starts = tuple(r.stance for r in ex.robots)
-    for turn, idx in enumerate(order):
+    for turn, u in enumerate(order):
         rob = ex.robots[turn % robots]
-        b = blocks[idx]
+        b = units[u]
         cells = cells_of(b)
         if s.climb_column:
-            ex.raise_pad(rob, min(c[2] for c in cells))
+            # To the block's top course, so that the structure it leaves stands at most a
+            # voxel above the pad (a two-course block placed from a pad at its bottom course
+            # would leave the next climb plate two voxels below every stance).
+            ex.raise_pad(rob, max(c[2] for c in cells))
         if catalog_block(b.block).n_cells != len(cells):  # pragma: no cover - catalog invariant
-            raise ValueError(f"block {idx} is not a catalog block")
-        ex.cycle(rob, idx, b.block, cells, b.yaw_quarter_turns)
+            raise ValueError(f"block {source[u]} is not a catalog block")
+        ex.cycle(rob, source[u], b.block, cells, b.yaw_quarter_turns)
     done = sum(p.block is not None for p in ex.placements)
     moves = sum(p.moves for p in ex.placements)
     return BuildResult(
-        tuple(ex.events), tuple(ex.placements), tuple(ex.failed), tuple(order), starts, moves,
-        done, len(ex.placements) - done, ex.clock, time.perf_counter() - t0,
-        moves / done if done else 0.0, ex.clock / done if done else 0.0,
+        tuple(ex.events), tuple(ex.placements), tuple(ex.failed),
+        tuple(source[u] for u in order), starts, moves, done, len(ex.placements) - done,
+        ex.clock, time.perf_counter() - t0,
+        moves / done if done else 0.0, ex.clock / done if done else 0.0, len(units),
     )  # fmt: skip

@@ -260,11 +260,12 @@ def handle_build(request: BuildRequest, progress: ProgressFn) -> BuildReply:
             robots=request.robots,
             settings=BuildSettings(order=request.order, real_mode=request.real_mode),
         )
-    progress("build", 0.95, f"{result.placements_done} of {len(blocks)} placed")
+    progress("build", 0.95, f"{result.placements_done} of {result.placements_planned} placed")
     per_block = [p.moves for p in result.placements if p.block is not None]
     return BuildReply(
         name=request.name,
         blocks=len(blocks),
+        placements_planned=result.placements_planned,
         placements_done=result.placements_done,
         supports_placed=result.supports_placed,
         failed=[f"block {f.block} ({f.name}), robot {f.robot}: {f.reason}" for f in result.failed],

@@ -10,6 +10,13 @@ sequence provides is not a dependency (the floor is the terrain's, or missing, w
 executor's support check reports). A dependency cycle, which no order can satisfy, is broken at
 the smallest index left, so the pass always answers.
 
+**Chains.** A chained stagger of Table D.2 (``2x8x2-o2-y-chain``, ``2x12x2-o2-y-chain``) is one
+decision of the planner (§3.3's macro placements) but a bonded chain of ``2x4x2-o2-y`` blocks
+on the lattice, and Table D.1, the catalog the executor places from, holds the member and not
+the chain: ``expand_chains`` turns each chain into its members, which the robot carries and
+places one at a time (a 2x8x2 chain is 600 mm long, twice the arm). The stagger pass then
+orders the members: each one's overhang rests on the previous one's lower course.
+
 **Automatic order.** When no planned sequence is supplied, blocks are ordered by height and
 then across the layer (§4.6): by their lowest course, then from the far side of the layer
 (largest i) toward the stock stripe on the -x side, then by j, so a robot never has to reach
@@ -22,6 +29,9 @@ from __future__ import annotations
 
 import heapq
 from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
 
 from proto.catalog import block as catalog_block
 from proto.catalog import placement_cells
@@ -39,6 +49,43 @@ def cells_of(placement: BlockPlacement) -> list[Cell]:
     i, j, k = placement.anchor
     arr = placement_cells(placement.block, placement.yaw_quarter_turns, (i, j, k))
     return [(int(i), int(j), int(k)) for i, j, k in arr]
+
+
+def expand_chains(blocks: Sequence[BlockPlacement]) -> tuple[list[BlockPlacement], list[int]]:
+    """The placements the robots make for ``blocks``: every block as it is, every chain as its
+    members (module docstring), in the chain's member order; and, for each, the index in
+    ``blocks`` it came from."""
+    units: list[BlockPlacement] = []
+    source: list[int] = []
+    for idx, b in enumerate(blocks):
+        spec = catalog_block(b.block)
+        if not spec.members:
+            units.append(b)
+            source.append(idx)
+            continue
+        chain_cells = _turned(spec.offsets, b.yaw_quarter_turns)
+        low = chain_cells.min(axis=0)
+        for name, shift in spec.members:
+            member = catalog_block(name).offsets + np.asarray(shift, dtype=np.int64)
+            # The member's cells under the chain's own rotation and anchoring.
+            mine = _turned(member, b.yaw_quarter_turns) - low + np.asarray(b.anchor)
+            anchor = (int(mine[:, 0].min()), int(mine[:, 1].min()), int(mine[:, 2].min()))
+            got = {tuple(c) for c in placement_cells(name, b.yaw_quarter_turns, anchor).tolist()}
+            if got != {tuple(c) for c in mine.tolist()}:  # pragma: no cover - catalog invariant
+                raise ValueError(f"member {name} of {b.block} does not tile its chain")
+            units.append(BlockPlacement(block=name, yaw_quarter_turns=b.yaw_quarter_turns,
+                                        anchor=anchor))  # fmt: skip
+            source.append(idx)
+    return units, source
+
+
+def _turned(offsets: NDArray[np.int64], quarter_turns: int) -> NDArray[np.int64]:
+    """(n, 3) offsets turned by quarter turns about +z as ``rotate_offsets`` turns them, but
+    neither re-anchored nor sorted."""
+    out = np.asarray(offsets, dtype=np.int64)
+    for _ in range(quarter_turns % 4):
+        out = np.stack([-out[:, 1], out[:, 0], out[:, 2]], axis=1)
+    return out
 
 
 def overhang_floor(placement: BlockPlacement) -> list[Cell]:

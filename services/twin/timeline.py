@@ -79,15 +79,18 @@ class BuildResult:
     """Structure blocks and climb plates, in the order placed."""
     failed: tuple[FailedBlock, ...]
     order: tuple[int, ...]
-    """The sequence's indices in the order executed (after the stagger pass)."""
+    """The sequence's indices in the order executed (after the stagger pass); a chain's index
+    once per member."""
     start_stances: tuple[Stance, ...]
     """Each robot's stance at time 0 (on its stock pad)."""
     total_moves: int
     placements_done: int
-    """Structure blocks placed (climb plates not counted)."""
+    """Structure placements made (a chain's members one each; climb plates not counted)."""
     supports_placed: int
     sim_time_s: float
     planning_wall_s: float
     """Wall-clock seconds the whole build took to plan."""
     moves_per_placement: float = field(default=0.0)
     sim_s_per_placement: float = field(default=0.0)
+    placements_planned: int = field(default=0)
+    """Structure placements the sequence asks for: its blocks, a chain counting its members."""

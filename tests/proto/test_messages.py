@@ -328,6 +328,7 @@ EXAMPLES: dict[type[Message], Message] = {
     BuildReply: BuildReply(
         name="cube",
         blocks=16,
+        placements_planned=16,
         placements_done=16,
         supports_placed=3,
         failed=[],

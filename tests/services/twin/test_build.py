@@ -20,6 +20,7 @@ from services.twin.build import (
 from services.twin.stagger import (
     auto_order,
     cells_of,
+    expand_chains,
     overhang_floor,
     providers,
     solid_cube_blocks,
@@ -215,4 +216,56 @@ def test_the_planners_staggered_wall_is_built() -> None:
     result = build_structure(blocks)
     assert result.failed == () and result.placements_done == 4
     assert len({c for b in blocks for c in cells_of(b)}) == 32
+    replay_is_legal(result)
+
+
+@pytest.mark.parametrize("yaw", [0, 1, 2, 3])
+@pytest.mark.parametrize("name", ["2x8x2-o2-y-chain", "2x12x2-o2-y-chain"])
+def test_a_chain_is_placed_as_its_members(name: str, yaw: int) -> None:
+    """A Table D.2 chain expands into Table D.1's 2x4x2-o2-y members that tile exactly its
+    cells, each overhang resting on the member before it in the stagger order."""
+    chain = BlockPlacement(block=name, yaw_quarter_turns=yaw, anchor=(3, 5, 2))
+    units, source = expand_chains([BlockPlacement(block="2x2", yaw_quarter_turns=0,
+                                                  anchor=(0, 0, 0)), chain])  # fmt: skip
+    members = units[1:]
+    assert source == [0] + [1] * len(members)
+    assert len(members) == int(name.split("x")[1]) // 4
+    assert {m.block for m in members} == {"2x4x2-o2-y"}
+    cells = [c for m in members for c in cells_of(m)]
+    assert len(cells) == len(set(cells)) and set(cells) == set(cells_of(chain))
+    deps = providers(members)
+    order = stagger_order(members)
+    for pos, idx in enumerate(order):  # every member's provider is one placed before it
+        assert deps[idx] <= set(order[:pos])
+    assert sum(bool(d) for d in deps) == len(members) - 1  # all but the first rest on another
+
+
+def test_the_planners_two_course_box_is_built() -> None:
+    """The search planner's order for a 6x4x4 box: two courses of a 2x4 and two 2x4x2-o2-y
+    across, a 2x4 closing each top course. The pad is raised to each block's top course, so
+    after a two-course block the structure stands a voxel above it, not two (where the next
+    climb plate had nowhere to be placed from)."""
+    spec = [
+        ("2x4", 0, (0, 0, 0)), ("2x4x2-o2-y", 1, (0, 0, 0)), ("2x4x2-o2-y", 1, (0, 2, 0)),
+        ("2x4", 0, (4, 0, 1)), ("2x4", 0, (0, 0, 2)), ("2x4x2-o2-y", 1, (0, 0, 2)),
+        ("2x4x2-o2-y", 1, (0, 2, 2)), ("2x4", 0, (4, 0, 3)),
+    ]  # fmt: skip
+    blocks = [BlockPlacement(block=n, yaw_quarter_turns=y, anchor=a) for n, y, a in spec]
+    result = build_structure(blocks)
+    assert result.failed == () and result.placements_done == result.placements_planned == 8
+    assert len({c for b in blocks for c in cells_of(b)}) == 6 * 4 * 4
+    replay_is_legal(result)
+
+
+def test_a_chain_on_a_wall_is_built_member_by_member() -> None:
+    """A 2x2 under the overhang of a 2x8x2-o2-y-chain's upper course, then the chain, whose two
+    members are placed one after the other (the one resting on the 2x2 first)."""
+    blocks = [
+        BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(0, 0, 0)),
+        BlockPlacement(block="2x8x2-o2-y-chain", yaw_quarter_turns=1, anchor=(0, 0, 0)),
+    ]
+    result = build_structure(blocks)
+    assert result.placements_planned == 3
+    assert result.failed == (), result.failed
+    assert [p.block for p in result.placements if p.block is not None] == [0, 1, 1]
     replay_is_legal(result)
