@@ -16,6 +16,9 @@ Each stage is a client of the bus and adds one section to ``report.html``:
    probed, grown and built by the ``evolve`` job, coverage graded on the original;
 6. the twin (Chapter 4): the locomotion catalog, its compiled clip library and validation, and
    a stance path up a staircase planned in one search, and the build job on a 4³ cube.
+7. the hardware link (§5.3.2, §5.3.3): the emulated robot linked to the bridge, the planned
+   cantilever built by the twin and every move relayed as a macro over a real WebSocket,
+   through a pause and a resume.
 
 Later stages join here as they land, so the demo always shows the whole system as it is.
 """
@@ -25,14 +28,18 @@ from __future__ import annotations
 import argparse
 import html
 import json
+import secrets
 import shutil
+import statistics
 import sys
+import threading
 import time
 import urllib.request
 from pathlib import Path
 from typing import Any, Final
 
 import numpy as np
+import zenoh
 from prometheus_client.parser import text_string_to_metric_families
 from tqdm import tqdm
 
@@ -43,6 +50,18 @@ from deploy.cli_twin import save_build_picture, save_path_picture
 from deploy.cli_voxel import voxelise_summary, write_voxel_outputs
 from deploy.pictures import contact_sheet
 from deploy.site import Site, free_loopback_port
+from proto import codec, keys
+from proto.bridge import (
+    EVENT_TOPIC,
+    LINK,
+    RESUME_ROBOT,
+    SEND,
+    STATUS,
+    BridgeEvent,
+    LinkRequest,
+    RobotRequest,
+    SendRequest,
+)
 from proto.client import Client, connect
 from proto.evolver import EVOLVE, SUPPORTS, EvolveRequest, SupportsRequest
 from proto.lattice import SNAP_FIT_FRESH_N
@@ -61,13 +80,17 @@ from proto.stability import (
 from proto.twin import (
     BUILD,
     CATALOG,
+    MACROS,
     PATH,
     BuildRequest,
     FootState,
+    MacrosRequest,
     PathRequest,
     StanceState,
 )
 from proto.voxeliser import STRUCTURES, VOXELISE, VoxeliseReply, VoxeliseRequest
+from services.bridge.emulator import Emulator
+from services.bridge.macros import MacroTable
 from services.stability.examples import STAIR_BLOCK, STAIR_STEPS, staircase, staircase_robot
 
 DEFAULT_STRUCTURE: Final[str] = "simple-bench"
@@ -413,6 +436,116 @@ def twin_stage(client: Client, out: Path) -> dict[str, Any]:
     }
 
 
+# -- stage 7: the hardware link ----------------------------------------------------------------
+
+BRIDGE_ROBOT: Final[str] = "milabot-1"
+BRIDGE_TIME_SCALE: Final[float] = 0.0015
+"""The emulator's clock: a 9 s move (§6.5.1) in 13.5 ms, the cantilever's 220 moves in ~3 s."""
+BRIDGE_PINGS: Final[int] = 20
+"""Debug commands sent one at a time after the build, for the link's own round trip."""
+
+
+def _wait(test: Any, timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not test():
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"the bridge stage timed out waiting for {what}")
+        time.sleep(0.02)
+
+
+def bridge_stage(client: Client, out: Path) -> dict[str, Any]:
+    """An emulated robot on a loopback WebSocket, linked to the bridge with its token; the
+    cantilever (§5.3.3) planned, built by the twin, and every planned move relayed as a macro,
+    paused a third of the way and resumed over the bus."""
+    token = secrets.token_hex(16)
+    macros = client.call(MACROS, MacrosRequest(), timeout_s=600.0)
+    events: list[BridgeEvent] = []
+    heard = threading.Condition()
+
+    def on_event(sample: zenoh.Sample) -> None:
+        with heard:
+            events.append(codec.decode(sample.payload.to_bytes(), BridgeEvent))
+            heard.notify_all()
+
+    def robot() -> Any:
+        return next(r for r in client.call(STATUS, Empty()).robots if r.robot == BRIDGE_ROBOT)
+
+    with Emulator(token, table=MacroTable(macros), time_scale=BRIDGE_TIME_SCALE) as emulator:
+        sub = client.session.declare_subscriber(
+            keys.evt(client.site, "bridge", EVENT_TOPIC, BRIDGE_ROBOT), on_event
+        )
+        try:
+            link = LinkRequest(
+                robot=BRIDGE_ROBOT, url=emulator.url, token=token, hardware=True, twin_robot=0
+            )
+            client.call(LINK, link)
+            _wait(lambda: client.call(STATUS, Empty()).macro_table.loaded and robot().connected,
+                  60, "the link")  # fmt: skip
+            voxels = client.call(VOXELISE, VoxeliseRequest(structure=PLAN_STRUCTURES[0]))
+            plan = client.run_job(  # the sequences stage's plan, answered from the store
+                PLAN,
+                PlanRequest(target=voxels.grid, name=PLAN_STRUCTURES[0], strategy="search"),
+                timeout_s=PLAN_JOB_TIMEOUT_S,
+            )
+            t0 = time.perf_counter()
+            build = client.run_job(
+                BUILD, BuildRequest(name="cantilever", blocks=plan.structure.blocks),
+                timeout_s=PLAN_JOB_TIMEOUT_S,
+            )  # fmt: skip
+            moves = sum(e.kind in ("walk", "return", "step_on") for e in build.events)
+            _wait(lambda: len(emulator.executed()) >= moves // 3, 60, "a third of the build")
+            emulator.pause()
+            _wait(lambda: any(e.kind == "paused" for e in events), 10, "PAUSED")
+            client.call(RESUME_ROBOT, RobotRequest(robot=BRIDGE_ROBOT))
+            _wait(lambda: robot().queue_depth == 0, 120, "the build's last macro")
+            wall_s = time.perf_counter() - t0
+            pings = []
+            for _ in range(BRIDGE_PINGS):
+                p0 = time.perf_counter()
+                seq = client.call(SEND, SendRequest(robot=BRIDGE_ROBOT, cmd="ping")).seq
+
+                def ping_acked(s: int | None = seq) -> bool:
+                    return any(e.kind == "acked" and e.seq == s for e in events)
+
+                with heard:
+                    if not heard.wait_for(ping_acked, 10.0):
+                        raise TimeoutError("the bridge stage timed out waiting for a ping's ack")
+                pings.append(time.perf_counter() - p0)
+            status = robot()
+            client.call(LINK, LinkRequest(robot=BRIDGE_ROBOT, hardware=False))
+        finally:
+            sub.undeclare()
+        ran = emulator.executed()
+    acked = [e for e in events if e.kind == "acked" and e.latency_s is not None]
+    latencies = sorted(e.latency_s for e in acked if e.latency_s is not None)
+    planned = [e.action for e in build.events if e.kind in ("walk", "return", "step_on")]
+    relayed = [e.packet.action for e in ran if hasattr(e.packet, "action")]
+    return {
+        "bridge": {
+            "structure": PLAN_STRUCTURES[0],
+            "blocks": build.blocks,
+            "placed": build.placements_done,
+            "events": len(build.events),
+            "moves": moves,
+            "macros_relayed": len(relayed),
+            "macros_match_plan": relayed == planned,
+            "acked": status.counts.get("acked", 0),
+            "no_macro": status.no_macro,
+            "paused": any(e.kind == "paused" for e in events),
+            "resumed": any(e.kind == "resumed" for e in events),
+            "wall_s": wall_s,
+            "time_scale": BRIDGE_TIME_SCALE,
+            "sim_min": build.sim_time_s / 60.0,
+            "ack_median_s": statistics.median(latencies) if latencies else 0.0,
+            "ack_p99_s": latencies[int(0.99 * (len(latencies) - 1))] if latencies else 0.0,
+            "ping_median_ms": statistics.median(pings) * 1e3,
+            "ping_p99_ms": sorted(pings)[int(0.99 * (len(pings) - 1))] * 1e3,
+            "macro_table": len(macros.macros),
+            "macros_missing": len(macros.missing),
+        }
+    }
+
+
 # -- the run ------------------------------------------------------------------------------
 
 
@@ -427,7 +560,7 @@ def run_demo(out: Path, progress: bool = True) -> dict[str, Any]:
         log_dir=out / "logs",
         data_dir=data,
     )
-    bar = tqdm(total=8, desc="demo", unit="stage", file=sys.stderr, disable=not progress)
+    bar = tqdm(total=9, desc="demo", unit="stage", file=sys.stderr, disable=not progress)
     t_start = time.perf_counter()
     bar.set_postfix_str("starting the site")
     summary: dict[str, Any] = {"site": site.name, "report": str(out / "report.html")}
@@ -452,8 +585,11 @@ def run_demo(out: Path, progress: bool = True) -> dict[str, Any]:
             bar.set_postfix_str("twin")
             summary.update(twin_stage(client, out))
             bar.update(1)
+            bar.set_postfix_str("bridge")
+            summary.update(bridge_stage(client, out))
+            bar.update(1)
             requests = 0.0
-            for service in ("voxeliser", "stability", "planner", "evolver", "twin"):
+            for service in ("voxeliser", "stability", "planner", "evolver", "twin", "bridge"):
                 about = client.call(info(service), Empty())
                 requests += _scrape_requests(about.metrics_port) if about.metrics_port else 0.0
             summary["requests_counted"] = requests
@@ -689,6 +825,29 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
         f"{t['cube_plan_s']:.1f} s; {t['cube_events']} robot states played on the robots' "
         "event key. The thesis's 4³ cube: 18 placements, 2 min 22 s (its clock does not "
         "charge 9 s for every walking move).</p><img src='twin-build.png' width='960'>"
+        "<h2>The hardware link (§5.3.2, §5.3.3): the cantilever through the bridge</h2>"
+        f"<p>{_bridge_text(summary['bridge'])}</p>"
+    )
+
+
+def _bridge_text(b: dict[str, Any]) -> str:
+    gestures = ", ".join(f"{html.escape(a)} x{n}" for a, n in sorted(b["no_macro"].items()))
+    return (
+        f"The planned {html.escape(b['structure'])} ({b['placed']} of {b['blocks']} blocks), "
+        f"built by the twin; its {b['moves']} moves relayed by the bridge as macros over a "
+        f"WebSocket to the emulated robot, which played each macro's 22 poses at "
+        f"{b['time_scale']:g} of the 9 s move time: {b['macros_relayed']} macros run, "
+        f"{'exactly the planned sequence' if b['macros_match_plan'] else 'NOT the plan'}, "
+        f"{b['acked']} acknowledged by DONE. Paused a third of the way (PAUSED "
+        f"{'on the bus' if b['paused'] else 'NOT seen'}) and resumed over the bus (RESUMED "
+        f"{'on the bus' if b['resumed'] else 'NOT seen'}). {sum(b['no_macro'].values())} "
+        f"pickups and placement gestures reported per action without a macro ({gestures}). "
+        f"Wall {b['wall_s']:.1f} s for {b['sim_min']:.0f} simulated minutes. Acknowledgement "
+        f"latency from arrival at the bridge, queue included: median {b['ack_median_s']:.2f} s, "
+        f"p99 {b['ack_p99_s']:.2f} s; one debug command at a time, the send call to its DONE "
+        f"on the bus: median {b['ping_median_ms']:.1f} ms, p99 {b['ping_p99_ms']:.1f} ms. "
+        f"The macro table: {b['macro_table']} macros generated from the validated clip library, "
+        f"{b['macros_missing']} variants without one."
     )
 
 
@@ -739,6 +898,13 @@ def summary_text(summary: dict[str, Any]) -> str:
         f"{t['runs']} runs, worst {t['worst_error_mm']:.4f} mm; staircase path {t['path_status']}, "
         f"{t['path_moves']} moves, {t['path_expanded']} nodes; {t['cube']}^3 cube "
         f"{t['cube_placed']} of {t['cube_blocks']} placed, {t['cube_moves']} moves"
+    )
+    b = summary["bridge"]
+    lines.append(
+        f"bridge: {b['structure']} {b['macros_relayed']} of {b['moves']} moves relayed as macros "
+        f"({'the planned sequence' if b['macros_match_plan'] else 'NOT the plan'}), {b['acked']} "
+        f"acked, {sum(b['no_macro'].values())} gestures without a macro, paused/resumed "
+        f"{b['paused']}/{b['resumed']}; ping median {b['ping_median_ms']:.1f} ms"
     )
     lines.append(f"whole run {summary['seconds']:.1f} s; report: {summary['report']}")
     return "\n".join(lines)
