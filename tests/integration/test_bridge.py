@@ -202,6 +202,8 @@ def test_the_cantilever_build_drives_the_emulator_through_pause_and_drop(rig: Ri
 
 
 def test_a_wrong_token_is_refused_and_a_garbled_packet_is_dropped(rig: Rig) -> None:
+    """Nothing without the robot's token drives it; garbage from the robot's side or on the
+    bus is logged and dropped, and the bridge goes on."""
     with connect(site=SITE, endpoint=rig.site.endpoint, timeout_s=30) as client:
         intruder = LinkRequest(
             robot="intruder", url=rig.emulator.url, token="guess", hardware=True, twin_robot=7
@@ -213,6 +215,7 @@ def test_a_wrong_token_is_refused_and_a_garbled_packet_is_dropped(rig: Rig) -> N
         client.call(LINK, LinkRequest(robot="intruder", hardware=False))
         assert robot_status(client).connected  # the robot's own link was never displaced
 
+        client.session.put(keys.evt(SITE, "twin", "robots", "0"), b"\xc1 not an event")
         assert rig.emulator.inject(b"\x21\x00\x05")
         wait_for(lambda: bool(rig.seen("bad_packet")), 10, "the bad packet reported")
         sent = client.call(SEND, SendRequest(robot=ROBOT, cmd="ping"))
