@@ -1,3 +1,1 @@
-"""Fleet: many robots and many structures, climb supports, gated waves, village scenes (§5.1). No
-process yet.
-"""
+"""The fleet: many robots and many structures on one site (§5.1): handoffs, village scenes."""

@@ -10,6 +10,7 @@ import pytest
 
 import proto.bridge
 import proto.evolver
+import proto.fleet
 import proto.planner
 import proto.site
 import proto.stability
@@ -37,6 +38,7 @@ from proto.evolver import (
     SupportsReply,
     SupportsRequest,
 )
+from proto.fleet import Handoff, Pose, SceneStructure, VillageScene
 from proto.messages import (
     BlockPlacement,
     Empty,
@@ -240,6 +242,13 @@ MACRO_TABLE_INFO = MacroTableInfo(
     from_cache=False,
 )  # fmt: skip
 
+SCENE_STRUCTURE = SceneStructure(
+    id="bench",
+    name="simple bench",
+    blocks=[BlockPlacement(block="2x4", yaw_quarter_turns=0, anchor=(0, 0, 0))],
+    robots=2,
+    poses=[Pose(), Pose(offset_cells=(20, 0), yaw_quarter_turns=2)],
+)
 EXAMPLES: dict[type[Message], Message] = {
     PlanRequest: PlanRequest(
         target=GRID,
@@ -557,6 +566,18 @@ EXAMPLES: dict[type[Message], Message] = {
         source_time_s=18.0,
         time_unix_s=1.8e9,
     ),
+    Handoff: Handoff(
+        name="wall",
+        catalog=["2x4"],
+        pitch_m=0.075,
+        cells=np.array([[i, j, 0] for i in range(4) for j in range(2)], dtype=np.int32),
+        blocks=[BlockPlacement(block="2x4", yaw_quarter_turns=1, anchor=(0, 0, 0))],
+        robots=2,
+        certified=True,
+    ),
+    Pose: Pose(offset_cells=(10, 0), yaw_quarter_turns=1),
+    SceneStructure: SCENE_STRUCTURE,
+    VillageScene: VillageScene(name="village", structures=[SCENE_STRUCTURE]),
     LiveService: LiveService(service="voxeliser", instance="h-1"),
     SiteStatus: SiteStatus(
         site="local",
@@ -579,7 +600,7 @@ def _all_message_types() -> set[type[Message]]:
 
 def test_every_message_type_has_an_example() -> None:
     assert proto.site and proto.voxeliser and proto.planner and proto.evolver  # registered
-    assert proto.bridge
+    assert proto.bridge and proto.fleet
     assert _all_message_types() <= set(EXAMPLES), "add an example for each new message type"
 
 

@@ -1,0 +1,103 @@
+"""The fleet's contract: the analysis-to-simulation handoff (§5.1.1) and village scenes (§5.1.3).
+
+A **handoff** is the one payload the analyzer's *Launch Simulation* sends the simulator: the
+block catalog the blocks come from, the voxel cells, the lattice size, the robot count, the
+support mode, and the blocks in the certified order, passed through unchanged. The simulator
+decodes it on the shared grid (``services.fleet.scene.decode_handoff``), so the structure the
+analyzer certified is by construction the structure the robots build.
+
+A **village scene** is the v2 import schema of §5.1.3: a ``structures`` list, each entry with
+its blocks, name and fleet, placed on the lattice by one or more poses (a translation on the
+ground plane and a yaw in quarter turns; two poses duplicate the structure). Robots are
+namespaced ``structureId:robot``.
+"""
+
+from __future__ import annotations
+
+from typing import Final, Literal
+
+from pydantic import Field
+
+from proto.lattice import PITCH_M
+from proto.messages import Array, BlockPlacement, Message
+from proto.planner import PlanReply
+
+SCENE_SCHEMA: Final[int] = 2
+"""The village import schema's version (§5.1.3: "The import schema (v2)")."""
+
+SupportMode = Literal["none", "columns", "tree"]
+"""The supports the analyzer added (§3.2.1): none, simple columns or a tree."""
+
+
+class Handoff(Message):
+    """§5.1.1's payload. cells: (n, 3) int32 target cells; blocks: the certified order, whose
+    cells are exactly ``cells``; supports: the support blocks the support mode added (built
+    first where they carry a block, removable after); catalog: the block names the blocks and
+    supports may use; pitch_m: the lattice size the analyzer used."""
+
+    name: str = Field(min_length=1, max_length=64)
+    catalog: list[str] = Field(min_length=1)
+    pitch_m: float = Field(gt=0.0)
+    cells: Array
+    blocks: list[BlockPlacement]
+    robots: int = Field(default=1, ge=1, le=64)
+    support_mode: SupportMode = "none"
+    supports: list[BlockPlacement] = Field(default_factory=list)
+    certified: bool = False
+    """Whether the order came from the buildability checker's YES (§3.3.1)."""
+
+
+class Pose(Message):
+    """Where one copy of a structure stands: turned ``yaw_quarter_turns`` about +z around its
+    footprint's minimum corner, then moved so that corner lands on ``offset_cells`` (i, j)."""
+
+    offset_cells: tuple[int, int] = (0, 0)
+    yaw_quarter_turns: int = Field(default=0, ge=0, le=3)
+
+
+class SceneStructure(Message):
+    """One entry of a scene's ``structures``: its blocks (in build order, anchored at the
+    ground, k = 0), name, fleet size and poses (one per copy)."""
+
+    id: str = Field(min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_-]+$")
+    name: str = Field(min_length=1, max_length=64)
+    blocks: list[BlockPlacement] = Field(min_length=1)
+    robots: int = Field(default=1, ge=1, le=16)
+    real_mode: bool = False
+    poses: list[Pose] = Field(default_factory=lambda: [Pose()], min_length=1, max_length=64)
+
+
+class VillageScene(Message):
+    """§5.1.3's import schema (v2): every structure of a site, merged into one layout."""
+
+    scene_schema: Literal[2] = 2
+    name: str = Field(min_length=1, max_length=64)
+    structures: list[SceneStructure] = Field(min_length=1, max_length=256)
+
+
+def robot_id(structure_id: str, robot: int) -> str:
+    """A robot's scene-wide name, ``structureId:robot`` (§5.1.3)."""
+    return f"{structure_id}:{robot}"
+
+
+def handoff_from_plan(
+    plan: PlanReply,
+    robots: int = 1,
+    support_mode: SupportMode = "none",
+    supports: list[BlockPlacement] | None = None,
+) -> Handoff:
+    """*Launch Simulation* (§5.1.1): a planned structure packaged for the simulator, its order
+    passed through unchanged and marked certified when the buildability checker said YES."""
+    blocks = list(plan.structure.blocks)
+    supports = list(supports or [])
+    return Handoff(
+        name=plan.structure.name,
+        catalog=sorted({b.block for b in blocks + supports}),
+        pitch_m=PITCH_M,
+        cells=plan.structure.grid.cells,
+        blocks=blocks,
+        robots=robots,
+        support_mode=support_mode,
+        supports=supports,
+        certified=plan.buildable,
+    )
