@@ -1,0 +1,134 @@
+"""Work partition and gated waves for one structure's fleet (§5.1.2, Fig. 5.3a-c).
+
+**Stock stripes.** A structure's robots draw from stock stripes around its footprint: the
+front/back pair first (the -x and +x faces), then the left/right bands (-y, +y), then a second
+stripe on each face and so on, the stripes of one face spread evenly along it. A stripe is the
+2x2 pad a robot stands on to pick up (Fig. 5.3d's pedestal and column), flush against the face.
+
+**Partition.** Every block goes to the robot of the nearest stripe: the plan distance, in
+cells, from the block's footprint centre to the stripe's pad centre (ties to the lower robot
+index). No rule is authored per structure: move a robot to another face and the partition
+re-evaluates (§5.1.2).
+
+**Gated waves.** Blocks are grouped into tiers by their lowest course; tier k is released only
+once tier k - 1 is complete (Fig. 5.3c), so no robot builds itself into a dead end above work
+that is not there yet. Within a tier each robot keeps the certified order of its own blocks.
+
+Pure module: no zenoh, no I/O.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Final, Literal
+
+import numpy as np
+
+from proto.catalog import placement_cells
+from proto.messages import BlockPlacement
+
+Face = Literal["-x", "+x", "-y", "+y"]
+"""A face of a footprint."""
+
+FACE_ORDER: Final[tuple[Face, ...]] = ("-x", "+x", "-y", "+y")
+"""The order stripes are handed out: the front/back pair, then the left/right bands."""
+
+PAD_CELLS: Final[int] = 2
+"""A stock pad is 2x2 cells, two deep from the face (Fig. 5.3d)."""
+
+
+@dataclass(frozen=True)
+class Stripe:
+    """A robot's stock stripe: the face it stands against and its pad's minimum corner."""
+
+    robot: int
+    face: Face
+    pad_i: int
+    pad_j: int
+
+    @property
+    def centre(self) -> tuple[float, float]:
+        """The pad's centre in plan, cell units (a cell's centre is at index + 0.5)."""
+        return self.pad_i + PAD_CELLS / 2, self.pad_j + PAD_CELLS / 2
+
+
+def footprint(blocks: Sequence[BlockPlacement]) -> tuple[int, int, int, int]:
+    """(i0, j0, i1, j1), inclusive, of every block's cells."""
+    cells = np.concatenate(
+        [placement_cells(b.block, b.yaw_quarter_turns, b.anchor) for b in blocks]
+    )
+    lo, hi = cells.min(axis=0), cells.max(axis=0)
+    return int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1])
+
+
+def stock_stripes(
+    blocks: Sequence[BlockPlacement], robots: int, faces: Sequence[Face] = FACE_ORDER
+) -> list[Stripe]:
+    """One stripe per robot (module docstring): robot r on face ``faces[r % len(faces)]``,
+    the stripes of one face at equal spacing along it."""
+    if robots < 1:
+        raise ValueError(f"a fleet needs at least one robot, not {robots}")
+    i0, j0, i1, j1 = footprint(blocks)
+    per_face = {f: [r for r in range(robots) if faces[r % len(faces)] == f] for f in faces}
+    out: list[Stripe] = []
+    for face, members in per_face.items():
+        n = len(members)
+        for slot, r in enumerate(members):
+            if face in ("-x", "+x"):  # along j
+                lo, hi = j0, j1
+            else:
+                lo, hi = i0, i1
+            # the slot's centre along the face, as a pad's minimum corner
+            along = lo + (hi - lo + 1) * (2 * slot + 1) // (2 * n) - PAD_CELLS // 2
+            if face == "-x":
+                out.append(Stripe(r, face, i0 - PAD_CELLS, along))
+            elif face == "+x":
+                out.append(Stripe(r, face, i1 + 1, along))
+            elif face == "-y":
+                out.append(Stripe(r, face, along, j0 - PAD_CELLS))
+            else:
+                out.append(Stripe(r, face, along, j1 + 1))
+    return sorted(out, key=lambda s: s.robot)
+
+
+def block_centre(b: BlockPlacement) -> tuple[float, float]:
+    """The block's footprint centre in plan, cell units."""
+    cells = placement_cells(b.block, b.yaw_quarter_turns, b.anchor)
+    return float(cells[:, 0].mean()) + 0.5, float(cells[:, 1].mean()) + 0.5
+
+
+def partition(blocks: Sequence[BlockPlacement], stripes: Sequence[Stripe]) -> list[int]:
+    """For each block, the robot of the nearest stripe (module docstring)."""
+    out: list[int] = []
+    for b in blocks:
+        ci, cj = block_centre(b)
+        best = min(stripes, key=lambda s: (abs(s.centre[0] - ci) + abs(s.centre[1] - cj), s.robot))
+        out.append(best.robot)
+    return out
+
+
+@dataclass(frozen=True)
+class Wave:
+    """One tier: the blocks whose lowest course is ``course``, each robot's in certified order."""
+
+    course: int
+    queues: dict[int, tuple[int, ...]]
+    """robot -> indices into the structure's blocks."""
+
+    @property
+    def blocks(self) -> tuple[int, ...]:
+        return tuple(sorted(i for q in self.queues.values() for i in q))
+
+
+def gated_waves(blocks: Sequence[BlockPlacement], owners: Sequence[int]) -> list[Wave]:
+    """The tiers of ``blocks`` by lowest course, bottom first (module docstring)."""
+    if len(owners) != len(blocks):
+        raise ValueError(f"{len(owners)} owners for {len(blocks)} blocks")
+    by_course: dict[int, dict[int, list[int]]] = {}
+    for idx, (b, robot) in enumerate(zip(blocks, owners, strict=True)):
+        k = int(placement_cells(b.block, b.yaw_quarter_turns, b.anchor)[:, 2].min())
+        by_course.setdefault(k, {}).setdefault(robot, []).append(idx)
+    return [
+        Wave(k, {r: tuple(q) for r, q in sorted(by_course[k].items())}) for k in sorted(by_course)
+    ]

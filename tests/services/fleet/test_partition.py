@@ -1,0 +1,88 @@
+"""Stock stripes, the nearest-stripe work partition and gated waves (§5.1.2, Fig. 5.3a-c)."""
+
+from __future__ import annotations
+
+import pytest
+
+from proto.messages import BlockPlacement
+from services.fleet.partition import (
+    PAD_CELLS,
+    footprint,
+    gated_waves,
+    partition,
+    stock_stripes,
+)
+from services.fleet.scene import block_cells
+
+BENCH = [  # the simple bench's order: two 2x4 legs four courses high, then the seat
+    *(BlockPlacement(block="2x4", yaw_quarter_turns=0, anchor=(i, 0, k))
+      for k in range(4) for i in (0, 14)),
+    BlockPlacement(block="2x4", yaw_quarter_turns=1, anchor=(0, 0, 4)),
+    BlockPlacement(block="2x4", yaw_quarter_turns=1, anchor=(0, 2, 4)),
+    BlockPlacement(block="2x12x2-o2-y-chain", yaw_quarter_turns=1, anchor=(2, 0, 4)),
+    BlockPlacement(block="2x12x2-o2-y-chain", yaw_quarter_turns=1, anchor=(2, 2, 4)),
+]  # fmt: skip
+SQUARE = [
+    BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(i, j, k))
+    for k in range(2) for i in range(0, 8, 2) for j in range(0, 8, 2)
+]  # fmt: skip
+
+
+def pad(stripe: object) -> set[tuple[int, int]]:
+    i, j = stripe.pad_i, stripe.pad_j  # type: ignore[attr-defined]
+    return {(i + a, j + b) for a in range(PAD_CELLS) for b in range(PAD_CELLS)}
+
+
+@pytest.mark.parametrize("robots", [1, 2, 3, 4, 5, 8])
+def test_stripes_stand_flush_against_the_footprint_and_apart(robots: int) -> None:
+    stripes = stock_stripes(SQUARE, robots)
+    assert [s.robot for s in stripes] == list(range(robots))
+    assert footprint(SQUARE) == (0, 0, 7, 7)
+    plan = {(c[0], c[1]) for b in SQUARE for c in block_cells(b).tolist()}
+    seen: set[tuple[int, int]] = set()
+    for s in stripes:
+        cells = pad(s)
+        assert not cells & plan and not cells & seen  # outside the structure, pads disjoint
+        seen |= cells
+        touching = {
+            (i + di, j + dj) for i, j in cells for di, dj in ((1, 0), (-1, 0), (0, 1), (0, -1))
+        }
+        assert touching & plan, f"{s} is not flush against the footprint"
+    assert [s.face for s in stripes][:4] == ["-x", "+x", "-y", "+y"][: min(robots, 4)]
+
+
+def test_one_stripe_is_centred_on_its_face() -> None:
+    (s,) = stock_stripes(SQUARE, 1)
+    assert (s.face, s.pad_i, s.pad_j) == ("-x", -2, 3)
+
+
+def test_the_bench_legs_go_to_the_robots_at_their_ends() -> None:
+    stripes = stock_stripes(BENCH, 2)
+    owners = partition(BENCH, stripes)
+    assert owners[:8] == [0, 1] * 4  # each leg to the stripe at its end
+    assert len(owners) == len(BENCH) and set(owners) <= {0, 1}
+
+
+def test_moving_a_robot_to_another_face_repartitions_the_work() -> None:
+    front_back = partition(SQUARE, stock_stripes(SQUARE, 2, faces=("-x", "+x")))
+    left_right = partition(SQUARE, stock_stripes(SQUARE, 2, faces=("-y", "+y")))
+    assert front_back != left_right
+    for b, r in zip(SQUARE, front_back, strict=True):  # the half nearer each stripe
+        assert r == (0 if b.anchor[0] < 4 else 1)
+    for b, r in zip(SQUARE, left_right, strict=True):
+        assert r == (0 if b.anchor[1] < 4 else 1)
+
+
+@pytest.mark.parametrize("robots", [1, 2, 4])
+def test_waves_release_course_by_course_and_keep_each_robots_order(robots: int) -> None:
+    owners = partition(BENCH, stock_stripes(BENCH, robots))
+    waves = gated_waves(BENCH, owners)
+    assert [w.course for w in waves] == [0, 1, 2, 3, 4]
+    every = [i for w in waves for i in w.blocks]
+    assert sorted(every) == list(range(len(BENCH))) and len(every) == len(set(every))
+    for w in waves:
+        for robot, queue in w.queues.items():
+            assert list(queue) == sorted(queue)  # the certified order within the tier
+            assert all(owners[i] == robot for i in queue)
+    with pytest.raises(ValueError):
+        gated_waves(BENCH, owners[:-1])
