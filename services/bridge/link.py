@@ -316,6 +316,8 @@ class Link:
         except (OSError, InvalidHandshake, InvalidURI, TimeoutError) as exc:
             raise _LinkLost(f"cannot connect to {config.url}: {type(exc).__name__}: {exc}") from exc
         try:
+            if opening.uri != config.url:  # followed a redirect: connect only where it says
+                raise _LinkLost(f"{config.url} redirected to {opening.uri}: not followed")
             yield conn
         finally:
             opening.__exit__(None, None, None)
@@ -368,8 +370,12 @@ class Link:
                                   name=f"bridge-read-{self.config.name}")  # fmt: skip
         reader.start()
         try:
-            for command in list(self._unacked.values()):  # resend, in order, what is not DONE
+            resend = list(self._unacked.values())
+            for command in resend:  # in order, what is not DONE (the robot drops what it has)
                 self._send(conn, encode_packet(command.packet))
+            if resend:
+                logger().info("bridge_resent", robot=self.config.name, commands=len(resend),
+                              first=resend[0].seq, last=resend[-1].seq)  # fmt: skip
             heard_s = sent_s = time.monotonic()
             while not self._stop.is_set():
                 config = self.config

@@ -8,10 +8,12 @@ import subprocess
 import sys
 import threading
 import time
+from http import HTTPStatus
 from pathlib import Path
 
 import pytest
 from websockets.exceptions import ConnectionClosed
+from websockets.http11 import Request, Response
 from websockets.sync.server import ServerConnection, serve
 
 from proto.bridge import HEARTBEAT, ControlPacket, HelloPacket, decode_packet, encode_packet
@@ -84,3 +86,39 @@ def test_the_emulator_process_serves_until_sigterm(tmp_path: Path) -> None:
         if proc.stdout is not None:
             proc.stdout.close()
     assert acked and acked[0]["detail"] == "unknown_macro"
+
+
+def test_a_redirect_elsewhere_is_not_followed() -> None:
+    """The bridge connects only where the robots file says, even when told to go elsewhere."""
+    reached: list[int] = []
+
+    def elsewhere(conn: ServerConnection) -> None:
+        reached.append(1)
+        conn.send(encode_packet(HelloPacket(0)))
+
+    def redirect(conn: ServerConnection, _request: Request) -> Response:
+        response = conn.respond(HTTPStatus.FOUND, "moved\n")
+        response.headers["Location"] = target_url
+        return response
+
+    target = serve(elsewhere, "127.0.0.1", 0, compression=None, ping_interval=None)
+    target_url = f"ws://127.0.0.1:{target.socket.getsockname()[1]}"
+    front = serve(lambda c: None, "127.0.0.1", 0, process_request=redirect)
+    threads = [threading.Thread(target=s.serve_forever) for s in (target, front)]
+    for t in threads:
+        t.start()
+    m, _ = metrics()
+    events = Events()
+    url = f"ws://127.0.0.1:{front.socket.getsockname()[1]}"
+    link = Link(RobotConfig("r1", url, "t", hardware=True), m, events)
+    link.start()
+    try:
+        events.wait(lambda: "redirected" in link.status().last_error, timeout_s=10)
+        status = link.status()
+    finally:
+        link.stop()
+        for s in (target, front):
+            s.shutdown()
+        for t in threads:
+            t.join(5)
+    assert not status.connected and not events.kinds("connected")

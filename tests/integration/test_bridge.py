@@ -14,6 +14,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pytest
 from prometheus_client.parser import text_string_to_metric_families
 
@@ -38,7 +39,15 @@ from proto.client import Client, connect
 from proto.messages import Empty
 from proto.planner import PLAN, PlanRequest
 from proto.procedures import info
-from proto.twin import BUILD, MACROS, BuildRequest, MacrosRequest
+from proto.twin import (
+    BUILD,
+    MACROS,
+    BuildRequest,
+    FootState,
+    MacrosRequest,
+    RobotEvent,
+    StanceState,
+)
 from proto.voxeliser import VOXELISE, VoxeliseRequest
 from services.bridge.emulator import Emulator
 from services.bridge.macros import MacroTable
@@ -221,6 +230,30 @@ def test_a_wrong_token_is_refused_and_a_garbled_packet_is_dropped(rig: Rig) -> N
         sent = client.call(SEND, SendRequest(robot=ROBOT, cmd="ping"))
         wait_for(lambda: robot_status(client).last_acked_seq >= (sent.seq or 0), 10, "the ack")
         assert robot_status(client).connected and rig.bridge.poll() is None
+
+
+def test_a_fleet_publisher_is_relayed_the_same_way(rig: Rig) -> None:
+    """The fleet's robot states (issue 8) reach the robot exactly as the twin's do."""
+    feet = [
+        FootState(i=0, j=0, h_half_voxels=0, yaw_quarter_turns=0),
+        FootState(i=1, j=0, h_half_voxels=0, yaw_quarter_turns=0),
+    ]
+    moves = [("pickup", "pickup", 0), ("return", "goForward", 1), ("walk", "goForward", 0)]
+    ran = len(rig.emulator.executed())
+    with connect(site=SITE, endpoint=rig.site.endpoint, timeout_s=30) as client:
+        for n, (kind, action, moving) in enumerate(moves):
+            event = RobotEvent(
+                time_s=9.0 * n, duration_s=9.0, robot=0, kind=kind, action=action,
+                stance=StanceState(feet=feet, heading_quarter_turns=0, moving=moving), block=None,
+                cells=np.zeros((0, 3), dtype=np.int32),
+            )  # fmt: skip
+            client.session.put(keys.evt(SITE, "fleet", "robots", "0"), codec.encode(event))
+        wait_for(lambda: len(rig.emulator.executed()) >= ran + 2, 10, "the fleet's two moves")
+    got = [e.packet for e in rig.emulator.executed()[ran:]]
+    assert got == [
+        MacroPacket(got[0].seq, "goForward", "empty", "b", 0),
+        MacroPacket(got[0].seq + 1, "goForward", "carrying", "a", 0),
+    ]
 
 
 def test_dry_run_status_and_metrics_from_the_command_line(
