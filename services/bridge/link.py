@@ -127,7 +127,6 @@ class Link:
         self.reconnects = 0
         self.last_error = ""
         self.robot_table_tag = ""
-        self._reset = False
         self._woken = False
         labels = {"robot": config.name}
         metrics.link_up.labels(**labels).set(0)
@@ -181,9 +180,7 @@ class Link:
     def reconfigure(self, config: RobotConfig) -> None:
         """New settings (url, token, hardware, dry run); a changed url or token reconnects."""
         with self._lock:
-            old, self.config = self.config, config
-        if (old.url, old.token, old.hardware) != (config.url, config.token, config.hardware):
-            self._reset = True
+            self.config = config
         self._nudge()
 
     def status(self) -> LinkStatus:
@@ -268,7 +265,7 @@ class Link:
                     self._hello(conn)
                     connected = True
                     backoff_s = settings.RECONNECT_MIN_S
-                    self._serve(conn)
+                    self._serve(conn, config)
             except _LinkLost as exc:
                 self.last_error = str(exc)
             finally:
@@ -280,17 +277,22 @@ class Link:
                 backoff_s = min(settings.RECONNECT_MAX_S, backoff_s * 2)
 
     def _dry_run_some(self) -> None:
-        try:
-            command = self._queue.get(timeout=settings.POLL_S * 5)
-        except queue.Empty:
+        """Print the next queued command's packet instead of sending it."""
+        command: _Command | None = None
+        with self._lock:  # off the queue and counted in one step, so idle() never lies
+            with contextlib.suppress(queue.Empty):
+                command = self._queue.get_nowait()
+            if command is not None:
+                self._count("dry_run")
+                self._last_acked = command.seq
+                self._update_depth()
+        if command is None:
+            self._wake.wait(settings.POLL_S * 5)
+            self._wake.clear()
             return
         frame = encode_packet(command.packet)
         logger().info("bridge_dry_run", robot=self.config.name, seq=command.seq,
                       packet=describe_packet(command.packet), bytes=frame.hex())  # fmt: skip
-        with self._lock:
-            self._count("dry_run")
-            self._last_acked = command.seq
-            self._update_depth()
         self.on_event(self.config.name, "dry_run", seq=command.seq, action=command.action,
                       detail=describe_packet(command.packet),
                       source_time_s=command.source_time_s)  # fmt: skip
@@ -328,7 +330,6 @@ class Link:
         if not isinstance(hello, HelloPacket):
             raise _LinkLost("the robot's first packet was not a HELLO")
         self.robot_table_tag = hello.table_tag
-        self._reset = False
         self._set_connected(True, f"robot finished #{hello.last_done_seq}")
         self._acknowledge_through(hello.last_done_seq, via="hello")
 
@@ -362,7 +363,7 @@ class Link:
             return
         self._inbox.put((token, ConnectionClosed(None, None)))
 
-    def _serve(self, conn: ClientConnection) -> None:
+    def _serve(self, conn: ClientConnection, linked: RobotConfig) -> None:
         """Send, resend and hear acknowledgements until the link is lost or stopped: all state
         changes happen on this thread; a reader thread only hands it the connection's frames."""
         token = object()
@@ -379,18 +380,19 @@ class Link:
             heard_s = sent_s = time.monotonic()
             while not self._stop.is_set():
                 config = self.config
-                if self._reset or config.dry_run or not config.hardware:
-                    self._reset = False
+                if config.dry_run or not config.hardware or config.url != linked.url:
+                    return
+                if config.token != linked.token:
                     return
                 while self._control:
                     self._send(conn, encode_packet(self._control.popleft()))
                     sent_s = time.monotonic()
                 while len(self._unacked) < settings.IN_FLIGHT_WINDOW:
-                    try:
-                        command = self._queue.get_nowait()
-                    except queue.Empty:
-                        break
-                    with self._lock:
+                    with self._lock:  # from the queue to the held commands in one step
+                        try:
+                            command = self._queue.get_nowait()
+                        except queue.Empty:
+                            break
                         self._unacked[command.seq] = command
                     self._send(conn, encode_packet(command.packet))
                     sent_s = time.monotonic()

@@ -254,3 +254,25 @@ def test_joints_are_converted_against_the_calibration_zero() -> None:
     assert ran.joint_angles_rad == pytest.approx(
         [q + z for q, z in zip(twin, zero, strict=True)], abs=1e-6
     )
+
+
+def test_a_new_url_moves_the_link_and_off_closes_it(emulator: Emulator) -> None:
+    m, registry = metrics()
+    events = Events()
+    config = RobotConfig("r1", emulator.url, TOKEN, hardware=True)
+    link = started(Link(config, m, events))
+    with Emulator(TOKEN, table=small_table(), time_scale=0.0) as other:
+        try:
+            link.submit(macro_packet(forward(0)), "goForward")
+            events.wait(link.idle)
+            link.reconfigure(RobotConfig("r1", other.url, TOKEN, hardware=True))
+            events.wait(lambda: other.connected())
+            link.submit(macro_packet(forward(1)), "goForward")
+            events.wait(link.idle)
+            link.reconfigure(RobotConfig("r1", other.url, TOKEN, hardware=False))
+            events.wait(lambda: not link.status().connected)
+            off = registry.get_sample_value("lt_bridge_link_up", {"robot": "r1"})
+        finally:
+            link.stop()
+        assert [e.seq for e in other.executed()] == [2]
+    assert [e.seq for e in emulator.executed()] == [1] and off == 0
