@@ -118,9 +118,8 @@ class Emulator:
         self._lock = threading.Lock()
         self._conn: ServerConnection | None = None
         self._commands: queue.Queue[CommandPacket | None] = queue.Queue()
-        self._running = threading.Event()
-        self._running.set()
-        self._pause_asked = threading.Event()
+        self._pause = threading.Condition()
+        self._pause_asked = False
         self._stopping = threading.Event()
         self._refuse_until = 0.0
         self._server: Server | None = None
@@ -136,15 +135,14 @@ class Emulator:
 
     def pause(self) -> None:
         """Stop at the next keyframe (PAUSED goes to the bridge when it does)."""
-        self._pause_asked.set()
+        with self._pause:
+            self._pause_asked = True
 
     def resume(self) -> None:
-        """Release a pause (RESUMED goes to the bridge)."""
-        self._pause_asked.clear()
-        if self.paused.is_set():
-            self.paused.clear()
-            self._send(ControlPacket(RESUMED))
-        self._running.set()
+        """Release a pause, or one asked and not yet reached (RESUMED follows its PAUSED)."""
+        with self._pause:
+            self._pause_asked = False
+            self._pause.notify_all()
 
     def drop(self, refuse_s: float = DROP_REFUSE_S) -> None:
         """Close the connection as a WiFi drop would, refusing new ones for ``refuse_s``."""
@@ -196,8 +194,7 @@ class Emulator:
     def stop(self) -> None:
         self._stopping.set()
         self._commands.put(None)
-        self._running.set()
-        self.paused.clear()
+        self.resume()
         if self._server is not None:
             self._server.shutdown()
         self.drop(0.0)
@@ -295,14 +292,18 @@ class Emulator:
     # -- the motion loop -------------------------------------------------------------------------
 
     def _hold(self, seq: int) -> None:
-        """Wait here while a pause is asked (PAUSED once, RESUMED by ``resume``)."""
-        if not self._pause_asked.is_set():
-            return
-        self.paused.set()
-        self._running.clear()
+        """Wait here while a pause is asked: PAUSED, then RESUMED once it is released."""
+        with self._pause:
+            if not self._pause_asked:
+                return
+            self.paused.set()
         logger().info("emulator_paused", seq=seq)
         self._send(ControlPacket(PAUSED, seq))
-        self._running.wait()
+        with self._pause:
+            self._pause.wait_for(lambda: not self._pause_asked)
+            self.paused.clear()
+        logger().info("emulator_resumed", seq=seq)
+        self._send(ControlPacket(RESUMED, seq))
 
     def _play(self, seq: int, poses_rad: np.ndarray, duration_s: float) -> int:
         """Play (n, 5) poses over ``duration_s`` (scaled); the number played."""
