@@ -14,7 +14,6 @@ import contextlib
 import threading
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Final
 
 import zenoh
@@ -187,8 +186,3 @@ def build(
     runtime.serve(RESUME_ROBOT, relay.resume)
     runtime.serve(SEND, relay.send)
     return runtime
-
-
-def data_folder(runtime: ServiceRuntime) -> Path | None:
-    """The bridge's own data folder (None for a library runtime without one)."""
-    return None if runtime.data_dir is None else runtime.data_dir / SERVICE
