@@ -198,6 +198,48 @@ class PlaceReply(Message):
     seconds: float
 
 
+class CycleRequest(Message):
+    """Plan one robot's cycle for one block (§4.6, §5.1.2): pickup at ``start`` (on its stock
+    pad), the carried walk, the first family that validates, the step-on in real mode, and the
+    walk to ``home`` (default ``start``). cells: (n, 3) the built world; robots: every other
+    robot's stance, an obstacle up to the stance headroom; support: a climb plate, dropped only
+    from the pad's level or a voxel above. ``block`` is a Table D.1 block (a chain's members
+    one request each)."""
+
+    cells: Array
+    robots: list[StanceState] = Field(default_factory=list, max_length=256)
+    start: StanceState
+    home: StanceState | None = None
+    block: BlockPlacement
+    support: bool = False
+    real_mode: bool = False
+
+
+class CycleStep(Message):
+    """One move of a cycle: kind ("pickup", "walk", "place", "support", "step_on",
+    "return"), the action or gesture, its duration and the stance it leaves."""
+
+    kind: str
+    action: str
+    duration_s: float
+    stance: StanceState
+
+
+class CycleReply(Message):
+    """The cycle, or why there is none; landed_cells: the cells the block fills."""
+
+    status: Literal["planned", "infeasible"]
+    reason: str
+    family: str | None
+    steps: list[CycleStep]
+    landed_cells: Array
+    duration_s: float
+    moves: int
+    walk_moves: int
+    stepped_on: bool
+    seconds: float
+
+
 class BuildRequest(Message):
     """Build one structure with robots taking turns (§4.6): ``blocks`` in build order (the
     planner's sequence, executed unchanged but for the stagger pass), or a solid cube of 2x2
@@ -254,6 +296,7 @@ IK: Final = Procedure(SERVICE, "ik", IkRequest, IkReply)
 CATALOG: Final = Procedure(SERVICE, "catalog", Empty, CatalogReply)
 PATH: Final = Procedure(SERVICE, "path", PathRequest, PathReply)
 PLACE: Final = Procedure(SERVICE, "place", PlaceRequest, PlaceReply)
+CYCLE: Final = Procedure(SERVICE, "cycle", CycleRequest, CycleReply)
 BUILD: Final = JobProcedure(SERVICE, "build", BuildRequest, BuildReply)
 """A job: answers ``JobSubmitted`` at once, publishes progress and robot states, stores the
 ``BuildReply``."""

@@ -159,6 +159,17 @@ def walk_to(
     return None
 
 
+def body_slabs(stance: Stance) -> set[tuple[int, int, int]]:
+    """A robot standing at ``stance`` as an obstacle for the others: its stripes up to the
+    stance headroom, half-voxel slabs."""
+    return {
+        (i, j, s)
+        for f in stance.feet
+        for i, j in f.stripe()
+        for s in range(f.h, f.h + STANCE_HEADROOM_HALF_VOXELS)
+    }
+
+
 @dataclass
 class _Robot:
     """A robot's mutable state during the build."""
@@ -170,13 +181,8 @@ class _Robot:
     stranded: str = ""
 
     def body_slabs(self) -> set[tuple[int, int, int]]:
-        """The robot as an obstacle for the others: its stripes up to the stance headroom."""
-        return {
-            (i, j, s)
-            for f in self.stance.feet
-            for i, j in f.stripe()
-            for s in range(f.h, f.h + STANCE_HEADROOM_HALF_VOXELS)
-        }
+        """The robot as an obstacle for the others (``body_slabs``)."""
+        return body_slabs(self.stance)
 
 
 def _tread_goals(cells: Sequence[Cell]) -> list[Foot]:
@@ -187,6 +193,125 @@ def _tread_goals(cells: Sequence[Cell]) -> list[Foot]:
     goals = [Foot(i, j, h, 0) for i, j in sorted(top) if (i, j + 1) in top]
     goals += [Foot(i, j, h, 1) for i, j in sorted(top) if (i - 1, j) in top]
     return goals
+
+
+@dataclass(frozen=True)
+class CycleStep:
+    """One move of a planned cycle: what, how long, and the stance it leaves the robot in."""
+
+    kind: EventKind
+    action: str
+    duration_s: float
+    stance: Stance
+
+
+@dataclass(frozen=True)
+class CyclePlan:
+    """One robot's pickup-walk-place-return cycle for one block, planned against a world."""
+
+    steps: tuple[CycleStep, ...]
+    family: str
+    landed: tuple[Cell, ...]
+    walk_moves: int
+    """Carried walk actions before the gesture."""
+    stepped_on: bool
+
+    @property
+    def duration_s(self) -> float:
+        return sum(st.duration_s for st in self.steps)
+
+    @property
+    def moves(self) -> int:
+        """Every move: the pickup, each walk, step-on and return action, and the gesture."""
+        return len(self.steps)
+
+
+def select_placement(
+    world: World, stance: Stance, home: Stance, name: str, cells: Sequence[Cell],
+    orientation: int, *, support: bool, settings: BuildSettings,
+) -> tuple[PlacementChoice, tuple[Step, ...]] | str:  # fmt: skip
+    """``choose_placement`` behind Algorithm 3's there-and-back gate: a choice whose arrival
+    stance has no walk home once the block is down is retried with that stance's stripes
+    barred (up to GATE_RETRIES times). The choice and the walk home, or why not."""
+    base = settings.placement or PlacementSettings()
+    placement = replace(base, drop_heights=PLATE_DROP_HEIGHTS) if support else base
+    barred: set[tuple[int, int, int]] = set()
+    reason = ""
+    for _ in range(GATE_RETRIES + 1):
+        trial = World(world.slabs | barred) if barred else world
+        choice = None
+        for q in range(symmetry_period(name)):  # the feed presents what Eq. 4.1 asks for
+            choice = choose_placement(
+                trial, stance, cells, orientation, (orientation + q) % 4,
+                block_name=name, settings=placement,
+            )  # fmt: skip
+            if choice.status == "placed":
+                break
+        if choice is None or choice.status != "placed" or choice.stance is None:
+            return reason or (choice.reason if choice else "no orientation")
+        landed = {(i, j, 2 * k + d) for i, j, k in choice.landing_cells for d in (0, 1)}
+        after = World(world.slabs | landed)
+        walk = walk_to(after, choice.stance, home, settings.plan_settings)
+        if walk is not None:
+            return choice, walk
+        reason = "no placement stance with a walk back to the stock stripe"
+        barred |= {(i, j, f.h + d) for f in choice.stance.feet for i, j in f.stripe()
+                   for d in range(STANCE_HEADROOM_HALF_VOXELS)}  # fmt: skip
+    return reason
+
+
+def step_on_walks(
+    world: World, stance: Stance, home: Stance, cells: Sequence[Cell], settings: BuildSettings
+) -> tuple[tuple[Step, ...] | None, tuple[Step, ...] | None]:
+    """§5.1.2's real mode: a walk onto a tread of the placed block and a walk home from it,
+    both found, or (None, None)."""
+    base = settings.plan_settings or PlanSettings()
+    short = replace(base, node_budget=STEP_ON_NODE_BUDGET)
+    for tread in _tread_goals(cells):
+        if not world.stripe_legal(tread.stripe(), tread.h):
+            continue
+        on = plan(world, stance, Goal(tread), None, short)
+        if on.status != "found":
+            continue
+        end = on.path[-1].stance if on.path else stance
+        steps = walk_to(world, end, home, settings.plan_settings)
+        if steps is not None:
+            return on.path, steps
+    return None, None
+
+
+def plan_cycle(
+    world: World, stance: Stance, home: Stance, name: str, cells: Sequence[Cell],
+    orientation: int, *, support: bool = False, real_mode: bool = False,
+    settings: BuildSettings | None = None,
+) -> CyclePlan | str:  # fmt: skip
+    """One cycle (module docstring, steps 2-4) for the block ``name`` landing on ``cells``
+    with yaw ``orientation``, by a robot standing at ``stance`` on its stock pad, ending at
+    ``home``; ``world`` holds the built slabs and every other robot's body. A climb plate
+    (``support``) drops only from the pad's level or a voxel above. The plan, or why none."""
+    s = settings or BuildSettings()
+    picked = select_placement(world, stance, home, name, cells, orientation, support=support,
+                              settings=s)  # fmt: skip
+    if isinstance(picked, str):
+        return picked
+    choice, walk = picked
+    assert choice.stance is not None and choice.family is not None
+    steps = [CycleStep("pickup", "pickup", PICKUP_S, stance)]
+    steps += [CycleStep("walk", st.action.name, st.action.duration_s, st.stance)
+              for st in choice.walk]  # fmt: skip
+    landed = tuple(choice.landing_cells)
+    steps.append(CycleStep("support" if support else "place", choice.family.name, PLACE_S,
+                           choice.stance))  # fmt: skip
+    stepped = False
+    if real_mode and not support:
+        after = World(world.slabs | {(i, j, 2 * k + d) for i, j, k in landed for d in (0, 1)})
+        on, walk_on = step_on_walks(after, choice.stance, home, landed, s)
+        if on is not None and walk_on is not None:
+            stepped, walk = True, walk_on
+            steps += [CycleStep("step_on", st.action.name, st.action.duration_s, st.stance)
+                      for st in on]  # fmt: skip
+    steps += [CycleStep("return", st.action.name, st.action.duration_s, st.stance) for st in walk]
+    return CyclePlan(tuple(steps), choice.family.name, landed, len(choice.walk), stepped)
 
 
 class _Executor:
@@ -241,92 +366,29 @@ class _Executor:
             for st in back:
                 self.emit(rob, "return", st.action.name, st.action.duration_s, st.stance, idx)
         target_home = home or rob.pickup
-        picked = self.select(rob, idx is None, name, cells, orientation, target_home)
-        if isinstance(picked, str):
-            self.failed.append(FailedBlock(idx, name, rob.rid, picked))
+        planned = plan_cycle(
+            self.world_for(rob.rid), rob.stance, target_home, name, cells, orientation,
+            support=idx is None, real_mode=rob.real_mode and idx is not None, settings=self.s,
+        )  # fmt: skip
+        if isinstance(planned, str):
+            self.failed.append(FailedBlock(idx, name, rob.rid, planned))
             return False
-        choice, walk = picked
-        assert choice.stance is not None and choice.family is not None
         start, n0 = self.clock, len(self.events)
-        self.emit(rob, "pickup", "pickup", PICKUP_S, rob.stance, idx)
-        for st in choice.walk:
-            self.emit(rob, "walk", st.action.name, st.action.duration_s, st.stance, idx)
-        landed = tuple(choice.landing_cells)
-        kind: EventKind = "support" if idx is None else "place"
-        self.emit(rob, kind, choice.family.name, PLACE_S, choice.stance, idx, landed)
-        self.slabs |= {(i, j, 2 * k + d) for i, j, k in landed for d in (0, 1)}
+        for step in planned.steps:
+            landed = planned.landed if step.kind in ("place", "support") else ()
+            self.emit(rob, step.kind, step.action, step.duration_s, step.stance, idx, landed)
+        self.slabs |= {(i, j, 2 * k + d) for i, j, k in planned.landed for d in (0, 1)}
         rob.pickup = target_home
-        stepped = False
-        if rob.real_mode and idx is not None:
-            on, walk_on = self.step_on(rob, self.world_for(rob.rid), landed)
-            if on is not None and walk_on is not None:
-                stepped, walk = True, walk_on
-                for st in on:
-                    self.emit(rob, "step_on", st.action.name, st.action.duration_s, st.stance, idx)
-        for st in walk or ():
-            self.emit(rob, "return", st.action.name, st.action.duration_s, st.stance, idx)
         own = self.events[n0:]
         moves = (
             PICKUP_MOVES + PLACE_MOVES + sum(e.kind in ("walk", "step_on", "return") for e in own)
         )
         n_back = sum(e.kind in ("step_on", "return") for e in own)
         self.placements.append(Placement(
-            idx, name, rob.rid, choice.family.name, landed, moves, len(choice.walk), n_back,
-            stepped, start, self.clock,
+            idx, name, rob.rid, planned.family, planned.landed, moves, planned.walk_moves,
+            n_back, planned.stepped_on, start, self.clock,
         ))  # fmt: skip
         return True
-
-    def select(
-        self, rob: _Robot, support: bool, name: str, cells: Sequence[Cell], orientation: int,
-        home: Stance,
-    ) -> tuple[PlacementChoice, tuple[Step, ...]] | str:  # fmt: skip
-        """``choose_placement`` behind Algorithm 3's there-and-back gate: a choice whose
-        arrival stance has no walk home once the block is down is retried with that stance's
-        stripes barred (up to GATE_RETRIES times). The choice and the walk home, or why not."""
-        base = self.s.placement or PlacementSettings()
-        settings = replace(base, drop_heights=PLATE_DROP_HEIGHTS) if support else base
-        real = self.world_for(rob.rid)
-        barred: set[tuple[int, int, int]] = set()
-        reason = ""
-        for _ in range(GATE_RETRIES + 1):
-            world = World(real.slabs | barred) if barred else real
-            choice = None
-            for q in range(symmetry_period(name)):  # the feed presents what Eq. 4.1 asks for
-                choice = choose_placement(
-                    world, rob.stance, cells, orientation, (orientation + q) % 4,
-                    block_name=name, settings=settings,
-                )  # fmt: skip
-                if choice.status == "placed":
-                    break
-            if choice is None or choice.status != "placed" or choice.stance is None:
-                return reason or (choice.reason if choice else "no orientation")
-            landed = {(i, j, 2 * k + d) for i, j, k in choice.landing_cells for d in (0, 1)}
-            after = World(real.slabs | landed)
-            walk = walk_to(after, choice.stance, home, self.s.plan_settings)
-            if walk is not None:
-                return choice, walk
-            reason = "no placement stance with a walk back to the stock stripe"
-            barred |= {(i, j, f.h + d) for f in choice.stance.feet for i, j in f.stripe()
-                       for d in range(STANCE_HEADROOM_HALF_VOXELS)}  # fmt: skip
-        return reason
-
-    def step_on(self, rob: _Robot, world: World, cells: Sequence[Cell]
-                ) -> tuple[tuple[Step, ...] | None, tuple[Step, ...] | None]:  # fmt: skip
-        """§5.1.2's real mode: a walk onto a tread of the placed block and a walk home from it,
-        both found, or (None, None)."""
-        base = self.s.plan_settings or PlanSettings()
-        short = replace(base, node_budget=STEP_ON_NODE_BUDGET)
-        for tread in _tread_goals(cells):
-            if not world.stripe_legal(tread.stripe(), tread.h):
-                continue
-            on = plan(world, rob.stance, Goal(tread), None, short)
-            if on.status != "found":
-                continue
-            end = on.path[-1].stance if on.path else rob.stance
-            steps = walk_to(world, end, rob.pickup, self.s.plan_settings)
-            if steps is not None:
-                return on.path, steps
-        return None, None
 
     def raise_pad(self, rob: _Robot, k_target: int) -> None:
         """Climb plates onto the robot's pad until its top is at course ``k_target``."""

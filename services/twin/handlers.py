@@ -9,6 +9,7 @@ from collections.abc import Callable
 import numpy as np
 
 from proto.catalog import BlockNameError, placement_cells
+from proto.catalog import block as catalog_block
 from proto.errors import ServiceError
 from proto.lattice import PITCH_M
 from proto.messages import BlockPlacement, Empty
@@ -18,6 +19,9 @@ from proto.twin import (
     BuildRequest,
     CatalogReply,
     ClipValidation,
+    CycleReply,
+    CycleRequest,
+    CycleStep,
     FkReply,
     FkRequest,
     FootState,
@@ -36,7 +40,7 @@ from proto.twin import (
     RobotEvent,
     StanceState,
 )
-from services.twin.build import BuildSettings, build_structure
+from services.twin.build import BuildSettings, body_slabs, build_structure, plan_cycle
 from services.twin.clip_validation import ValidationReport
 from services.twin.clips import ClipLibrary
 from services.twin.families import FAMILIES
@@ -214,6 +218,60 @@ def handle_place(request: PlaceRequest) -> PlaceReply:
         ],
         walks_planned=choice.walks_planned,
         seconds=choice.elapsed_s,
+    )
+
+
+def handle_cycle(request: CycleRequest) -> CycleReply:
+    """One robot's pickup-walk-place-return cycle (``services.twin.build.plan_cycle``)."""
+    t0 = time.perf_counter()
+    b = request.block
+    try:
+        spec = catalog_block(b.block)
+        cells = placement_cells(b.block, b.yaw_quarter_turns, b.anchor)
+    except BlockNameError as exc:
+        raise BadTwinRequestError(str(exc), "block.block") from exc
+    if spec.members:
+        raise BadTwinRequestError(
+            f"{b.block} is a chain: plan one cycle per member "
+            f"({', '.join(n for n, _ in spec.members)})",
+            "block.block",
+        )
+    world = _world(request.cells)
+    others: set[tuple[int, int, int]] = set()
+    for r in request.robots:
+        others |= body_slabs(_stance(r))
+    if others:
+        world = World(world.slabs | others)
+    start = _stance(request.start)
+    home = start if request.home is None else _stance(request.home)
+    with ROBOT_LOCK:
+        planned = plan_cycle(
+            world, start, home, b.block, [(int(i), int(j), int(k)) for i, j, k in cells],
+            b.yaw_quarter_turns, support=request.support, real_mode=request.real_mode,
+        )  # fmt: skip
+    empty = np.zeros((0, 3), dtype=np.int32)
+    if isinstance(planned, str):
+        return CycleReply(
+            status="infeasible", reason=planned, family=None, steps=[], landed_cells=empty,
+            duration_s=0.0, moves=0, walk_moves=0, stepped_on=False,
+            seconds=time.perf_counter() - t0,
+        )  # fmt: skip
+    return CycleReply(
+        status="planned",
+        reason="",
+        family=planned.family,
+        steps=[
+            CycleStep(
+                kind=st.kind, action=st.action, duration_s=st.duration_s, stance=_state(st.stance)
+            )
+            for st in planned.steps
+        ],
+        landed_cells=np.asarray(planned.landed, dtype=np.int32).reshape(-1, 3),
+        duration_s=planned.duration_s,
+        moves=planned.moves,
+        walk_moves=planned.walk_moves,
+        stepped_on=planned.stepped_on,
+        seconds=time.perf_counter() - t0,
     )
 
 

@@ -25,6 +25,7 @@ from proto.messages import Empty
 from proto.twin import (
     BUILD,
     CATALOG,
+    CYCLE,
     FK,
     IK,
     MACROS,
@@ -45,6 +46,7 @@ from services.twin.handlers import (
     ROBOT_LOCK,
     handle_build,
     handle_catalog,
+    handle_cycle,
     handle_fk,
     handle_ik,
     handle_macros,
@@ -107,5 +109,6 @@ def build(
     runtime.serve(MACROS, macros)
     runtime.serve(PATH, handle_path)
     runtime.serve(PLACE, handle_place)
+    runtime.serve(CYCLE, handle_cycle)
     runtime.serve_job(BUILD, build_job)
     return runtime

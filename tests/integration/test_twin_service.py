@@ -17,10 +17,12 @@ from proto.client import connect
 from proto.errors import RemoteError
 from proto.messages import BlockPlacement
 from proto.twin import (
+    CYCLE,
     FK,
     IK,
     PLACE,
     ROBOT_TOPIC,
+    CycleRequest,
     FkRequest,
     FootState,
     IkRequest,
@@ -136,3 +138,51 @@ def test_place_one_block_on_the_floor_and_refuse_an_occupied_seat(site: Site) ->
     assert placed.status == "placed" and placed.family is not None
     assert {tuple(c) for c in placed.landing_cells.tolist()} == {tuple(c) for c in taken.tolist()}
     assert refused.status == "infeasible" and "occupied" in refused.reason
+
+
+def test_a_cycle_walks_out_places_and_comes_home_around_another_robot(site: Site) -> None:
+    """``cycle``: pickup, the carried walk, the gesture and the walk home to the start, with a
+    second robot standing in the way as an obstacle; a chain is refused with its members."""
+    start = StanceState(
+        feet=[
+            FootState(i=0, j=2, h_half_voxels=0, yaw_quarter_turns=0),
+            FootState(i=1, j=2, h_half_voxels=0, yaw_quarter_turns=0),
+        ],
+        heading_quarter_turns=0,
+        moving=0,
+    )
+    other = StanceState(
+        feet=[
+            FootState(i=3, j=2, h_half_voxels=0, yaw_quarter_turns=0),
+            FootState(i=4, j=2, h_half_voxels=0, yaw_quarter_turns=0),
+        ],
+        heading_quarter_turns=0,
+        moving=0,
+    )
+    block = BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(6, 2, 0))
+    empty = np.zeros((0, 3), dtype=np.int32)
+    with connect(site=SITE, endpoint=site.endpoint, timeout_s=60) as client:
+        free = client.call(CYCLE, CycleRequest(cells=empty, start=start, block=block))
+        blocked = client.call(
+            CYCLE, CycleRequest(cells=empty, robots=[other], start=start, block=block)
+        )
+        with pytest.raises(RemoteError, match="chain"):
+            chain = BlockPlacement(block="2x8x2-o2-y-chain", yaw_quarter_turns=0, anchor=(6, 2, 0))
+            client.call(CYCLE, CycleRequest(cells=empty, start=start, block=chain))
+    for reply in (free, blocked):
+        assert reply.status == "planned", reply.reason
+        kinds = [st.kind for st in reply.steps]
+        assert kinds[0] == "pickup" and "place" in kinds and kinds.count("place") == 1
+        assert reply.steps[-1].stance.feet[0].i in (0, 1)  # home on the start's stripes
+        assert {tuple(c) for c in reply.landed_cells.tolist()} == {
+            (6, 2, 0), (7, 2, 0), (6, 3, 0), (7, 3, 0)
+        }  # fmt: skip
+        assert reply.moves == len(reply.steps)
+        assert reply.duration_s == pytest.approx(sum(st.duration_s for st in reply.steps))
+    taken = {(3, 2), (4, 2), (3, 3), (4, 3)}  # the other robot's stripes
+    crossed = [
+        {(c[0], c[1]) for f in st.stance.feet for c in f.stripe_cells()} for st in free.steps
+    ]
+    assert any(cells & taken for cells in crossed)  # alone, it walks where the other stands
+    for st in blocked.steps:  # with the other there, it never steps on its stripes
+        assert not {(c[0], c[1]) for f in st.stance.feet for c in f.stripe_cells()} & taken

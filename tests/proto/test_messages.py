@@ -86,6 +86,9 @@ from proto.twin import (
     BuildRequest,
     CatalogReply,
     ClipValidation,
+    CycleReply,
+    CycleRequest,
+    CycleStep,
     FkReply,
     FkRequest,
     FootState,
@@ -214,6 +217,7 @@ FAMILY = PlacementFamilyInfo(
     name="side_left", style="side_left", swing_deg=-90.0, delta_quarter_turns=3, rank=0,
     drop_heights_voxels=[0, 1, 2],
 )  # fmt: skip
+CYCLE_STEP = CycleStep(kind="pickup", action="pickup", duration_s=9.0, stance=STANCE)
 ROBOT_EVENT = RobotEvent(
     time_s=9.0, duration_s=9.0, robot=0, kind="place", action="side_left", stance=STANCE,
     block=0, cells=np.array([[0, 0, 0], [1, 0, 0]], dtype=np.int32),
@@ -312,6 +316,27 @@ EXAMPLES: dict[type[Message], Message] = {
         compile_s=0.5,
         from_cache=False,
         validation=VALIDATION,
+    ),
+    CycleRequest: CycleRequest(
+        cells=np.array([[0, 0, 0]], dtype=np.int32),
+        robots=[STANCE],
+        start=STANCE,
+        block=BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(4, 0, 0)),
+        support=False,
+        real_mode=True,
+    ),
+    CycleStep: CYCLE_STEP,
+    CycleReply: CycleReply(
+        status="planned",
+        reason="",
+        family="side_left",
+        steps=[CYCLE_STEP],
+        landed_cells=np.array([[4, 0, 0], [5, 0, 0], [4, 1, 0], [5, 1, 0]], dtype=np.int32),
+        duration_s=9.0,
+        moves=1,
+        walk_moves=0,
+        stepped_on=False,
+        seconds=0.05,
     ),
     PlaceRequest: PlaceRequest(
         cells=np.zeros((0, 3), dtype=np.int32),

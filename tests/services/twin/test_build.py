@@ -15,6 +15,7 @@ from services.twin.build import (
     BuildResult,
     BuildSettings,
     build_structure,
+    plan_cycle,
     same_place,
 )
 from services.twin.stagger import (
@@ -269,3 +270,23 @@ def test_a_chain_on_a_wall_is_built_member_by_member() -> None:
     assert result.failed == (), result.failed
     assert [p.block for p in result.placements if p.block is not None] == [0, 1, 1]
     replay_is_legal(result)
+
+
+def test_a_planned_cycle_is_the_executors_cycle() -> None:
+    """``plan_cycle`` (the ``cycle`` procedure's planner) gives the moves the executor plays for
+    the first block of the 4³ cube: same actions, durations and stances, same landing."""
+    result = cube()
+    first = result.placements[0]
+    events = [e for e in result.events if e.time_s < first.end_s]
+    blocks = solid_cube_blocks(4)
+    b = blocks[result.order[0]]
+    planned = plan_cycle(
+        World(frozenset()), result.start_stances[0], result.start_stances[0], b.block,
+        cells_of(b), b.yaw_quarter_turns,
+    )  # fmt: skip
+    assert not isinstance(planned, str)
+    assert [(s.kind, s.action, s.duration_s, s.stance) for s in planned.steps] == [
+        (e.kind, e.action, e.duration_s, e.stance) for e in events
+    ]
+    assert planned.landed == first.cells and planned.moves == first.moves
+    assert planned.duration_s == pytest.approx(first.end_s - first.start_s)
