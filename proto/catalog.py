@@ -256,6 +256,33 @@ def placement_cells(
     return block(name).rotated(yaw_quarter_turns) + np.asarray(anchor, dtype=np.int64)
 
 
+def _turned(offsets: NDArray[np.int64], quarter_turns: int) -> NDArray[np.int64]:
+    """(n, 3) offsets turned as ``rotate_offsets`` turns them, neither re-anchored nor sorted."""
+    out = np.asarray(offsets, dtype=np.int64)
+    for _ in range(quarter_turns % 4):
+        out = np.stack([-out[:, 1], out[:, 0], out[:, 2]], axis=1)
+    return out
+
+
+def member_placements(
+    name: str, yaw_quarter_turns: int, anchor: tuple[int, int, int]
+) -> list[tuple[str, int, tuple[int, int, int]]]:
+    """A placed block as the Table D.1 blocks a robot places: a chain's members (name, yaw,
+    anchor) in the chain's member order, each tiling its share of the chain's cells under the
+    chain's own turn; any other block as itself."""
+    spec = block(name)
+    if not spec.members:
+        return [(name, yaw_quarter_turns, anchor)]
+    low = _turned(spec.offsets, yaw_quarter_turns).min(axis=0)
+    out: list[tuple[str, int, tuple[int, int, int]]] = []
+    for member_name, shift in spec.members:
+        member = block(member_name).offsets + np.asarray(shift, dtype=np.int64)
+        cells = _turned(member, yaw_quarter_turns) - low + np.asarray(anchor, dtype=np.int64)
+        corner = (int(cells[:, 0].min()), int(cells[:, 1].min()), int(cells[:, 2].min()))
+        out.append((member_name, yaw_quarter_turns, corner))
+    return out
+
+
 def placement_id(index: int, name: str) -> str:
     """The block id of the index-th placement of a structure: ``"{index}:{name}"``."""
     return f"{index}:{name}"

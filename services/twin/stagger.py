@@ -30,11 +30,8 @@ from __future__ import annotations
 import heapq
 from collections.abc import Sequence
 
-import numpy as np
-from numpy.typing import NDArray
-
 from proto.catalog import block as catalog_block
-from proto.catalog import placement_cells
+from proto.catalog import member_placements, placement_cells
 from proto.messages import BlockPlacement
 
 Cell = tuple[int, int, int]
@@ -53,39 +50,15 @@ def cells_of(placement: BlockPlacement) -> list[Cell]:
 
 def expand_chains(blocks: Sequence[BlockPlacement]) -> tuple[list[BlockPlacement], list[int]]:
     """The placements the robots make for ``blocks``: every block as it is, every chain as its
-    members (module docstring), in the chain's member order; and, for each, the index in
-    ``blocks`` it came from."""
+    members (module docstring, ``proto.catalog.member_placements``), in the chain's member
+    order; and, for each, the index in ``blocks`` it came from."""
     units: list[BlockPlacement] = []
     source: list[int] = []
     for idx, b in enumerate(blocks):
-        spec = catalog_block(b.block)
-        if not spec.members:
-            units.append(b)
-            source.append(idx)
-            continue
-        chain_cells = _turned(spec.offsets, b.yaw_quarter_turns)
-        low = chain_cells.min(axis=0)
-        for name, shift in spec.members:
-            member = catalog_block(name).offsets + np.asarray(shift, dtype=np.int64)
-            # The member's cells under the chain's own rotation and anchoring.
-            mine = _turned(member, b.yaw_quarter_turns) - low + np.asarray(b.anchor)
-            anchor = (int(mine[:, 0].min()), int(mine[:, 1].min()), int(mine[:, 2].min()))
-            got = {tuple(c) for c in placement_cells(name, b.yaw_quarter_turns, anchor).tolist()}
-            if got != {tuple(c) for c in mine.tolist()}:  # pragma: no cover - catalog invariant
-                raise ValueError(f"member {name} of {b.block} does not tile its chain")
-            units.append(BlockPlacement(block=name, yaw_quarter_turns=b.yaw_quarter_turns,
-                                        anchor=anchor))  # fmt: skip
+        for name, yaw, anchor in member_placements(b.block, b.yaw_quarter_turns, b.anchor):
+            units.append(BlockPlacement(block=name, yaw_quarter_turns=yaw, anchor=anchor))
             source.append(idx)
     return units, source
-
-
-def _turned(offsets: NDArray[np.int64], quarter_turns: int) -> NDArray[np.int64]:
-    """(n, 3) offsets turned by quarter turns about +z as ``rotate_offsets`` turns them, but
-    neither re-anchored nor sorted."""
-    out = np.asarray(offsets, dtype=np.int64)
-    for _ in range(quarter_turns % 4):
-        out = np.stack([-out[:, 1], out[:, 0], out[:, 2]], axis=1)
-    return out
 
 
 def overhang_floor(placement: BlockPlacement) -> list[Cell]:

@@ -12,7 +12,9 @@ from proto.catalog import (
     BlockNameError,
     block,
     catalog,
+    member_placements,
     parse_block_name,
+    placement_cells,
     planner_blocks,
     rotate_offsets,
 )
@@ -95,3 +97,15 @@ def test_distinct_orientations() -> None:
 def test_bad_names_are_rejected(bad: str) -> None:
     with pytest.raises(BlockNameError):
         parse_block_name(bad)
+
+
+@pytest.mark.parametrize("yaw", [0, 1, 2, 3])
+@pytest.mark.parametrize("name", ["2x8x2-o2-y-chain", "2x12x2-o2-y-chain"])
+def test_a_chains_member_placements_tile_it(name: str, yaw: int) -> None:
+    """The members a robot places for a chain are Table D.1 blocks that tile the chain."""
+    members = member_placements(name, yaw, (3, 5, 2))
+    assert {m for m, _, _ in members} == {"2x4x2-o2-y"} and {y for _, y, _ in members} == {yaw}
+    got = [tuple(c) for m, y, a in members for c in placement_cells(m, y, a).tolist()]
+    want = {tuple(c) for c in placement_cells(name, yaw, (3, 5, 2)).tolist()}
+    assert len(got) == len(set(got)) and set(got) == want
+    assert member_placements("2x4", yaw, (1, 2, 3)) == [("2x4", yaw, (1, 2, 3))]
