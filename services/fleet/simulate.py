@@ -1,0 +1,484 @@
+"""Fleet simulation: many robots on many structures, on one clock (§5.1.2, §5.1.3).
+
+Every structure of a ``Layout`` is built by its own fleet. Its blocks (a chain as its Table D.1
+members) go to the robot of the nearest stock stripe and are released tier by tier
+(``services.fleet.partition``). Each robot's cycle for one block, pickup, walk, place, step-on
+in real mode, return, is planned by the twin (its ``cycle`` procedure, injected here as
+``CyclePlanner``) against the world built so far near the structure, with every other robot's
+stance on its pad as an obstacle. Before a block whose top course is k the robot first raises
+its pad with 2x2 climb plates until the pad's top is course k (Fig. 5.3d's column, rising
+with its own structure; a plate is a *support*), as the twin's single-structure executor does.
+
+**Time.** Cycles are planned one at a time, by the robot with the earliest clock, and placed on
+that robot's own clock. A planned cycle then starts at the earliest time at which
+
+1. its tier is released (every block of the tier below has landed, Fig. 5.3c);
+2. every block planned before it near where it walks has landed (it was planned against them);
+3. it lands its block after every cycle planned before it that walks there has finished (they
+   were planned without it);
+4. no other robot's cycle sweeps a column it sweeps during the same time (defer-and-retry: each
+   deferral is a *conflict*).
+
+Nearness is by plan column: the cells a cycle's stances stand on and its block lands in,
+grown by ``NEAR_CELLS``. So no two robots stand in one column at one time, and every cycle
+meets the world it was planned against.
+
+**Drop-outs.** A robot given a drop-out time stops before its first cycle that would start
+after it; its remaining blocks go to the nearest robot of its structure still working
+(§7.2-7.3's dynamic reassignment), and its body stays where it stood, on its pad.
+
+A block whose cycle the twin cannot plan is reported with the twin's reason and the build goes
+on. Pure module: no zenoh; the planner is a function.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Final
+
+import numpy as np
+
+from proto.catalog import member_placements, placement_cells
+from proto.fleet import robot_id
+from proto.messages import BlockPlacement
+from proto.twin import CycleReply, CycleRequest, FootState, StanceState
+from services.fleet.partition import PAD_CELLS, Stripe, gated_waves, partition, stock_stripes
+from services.fleet.scene import Layout, PlacedStructure
+
+CyclePlanner = Callable[[CycleRequest], CycleReply]
+"""The twin's ``cycle`` procedure (over the bus in the service)."""
+
+Cell = tuple[int, int, int]
+Column = tuple[int, int]
+
+CLIMB_PLATE: Final[str] = "2x2"
+"""The block that raises a stock pad by one voxel (the twin's climb plate)."""
+
+NEAR_CELLS: Final[int] = 1
+"""How far (plan cells) a cycle's columns are grown for the ordering rules 2-4: a carried block
+and a climbing body reach a cell beyond the stripes they stand on."""
+
+WORLD_MARGIN_CELLS: Final[int] = PAD_CELLS + 2
+"""Cells around a structure's footprint whose built cells the twin is sent (its pads and the
+lanes around them; structures stand ``scene.SITE_GAP_CELLS`` apart)."""
+
+HALF_VOXELS_PER_VOXEL: Final[int] = 2
+
+
+def pad_stance(stripe: Stripe, h_half_voxels: int = 0) -> StanceState:
+    """The pickup stance on a stripe's pad: facing the structure, the back foot (``feet[0]``,
+    the moving one) on the outer pair of cells, the soles at ``h_half_voxels``."""
+    i, j, h = stripe.pad_i, stripe.pad_j, h_half_voxels
+    if stripe.face == "-x":
+        back, front, heading = (i, j, 0), (i + 1, j, 0), 0
+    elif stripe.face == "+x":
+        back, front, heading = (i + 1, j + 1, 2), (i, j + 1, 2), 2
+    elif stripe.face == "-y":
+        back, front, heading = (i + 1, j, 1), (i + 1, j + 1, 1), 1
+    else:
+        back, front, heading = (i, j + 1, 3), (i, j, 3), 3
+    feet = [
+        FootState(i=fi, j=fj, h_half_voxels=h, yaw_quarter_turns=yaw)
+        for fi, fj, yaw in (back, front)
+    ]
+    return StanceState(feet=feet, heading_quarter_turns=heading, moving=0)
+
+
+def stance_columns(s: StanceState) -> set[Column]:
+    return {(c[0], c[1]) for f in s.feet for c in f.stripe_cells()}
+
+
+def _grow(cols: set[Column], n: int) -> set[Column]:
+    return {(i + di, j + dj) for i, j in cols for di in range(-n, n + 1) for dj in range(-n, n + 1)}
+
+
+@dataclass
+class FleetRobot:
+    """One robot of the fleet, on one structure copy."""
+
+    name: str
+    copy_id: str
+    index: int
+    stripe: Stripe
+    real_mode: bool
+    pad_top: int = 0
+    """The pad's top, voxels: 0 on the ground, one more per climb plate."""
+    clock_s: float = 0.0
+    drop_s: float | None = None
+    alive: bool = True
+
+    @property
+    def home(self) -> StanceState:
+        return pad_stance(self.stripe, HALF_VOXELS_PER_VOXEL * self.pad_top)
+
+
+@dataclass(frozen=True)
+class FleetEvent:
+    """One move of one robot on the scene's clock."""
+
+    time_s: float
+    duration_s: float
+    robot: str
+    structure: str
+    kind: str
+    action: str
+    stance: StanceState
+    block: int | None
+    """Index into the structure's blocks (None for a climb plate)."""
+    cells: tuple[Cell, ...] = ()
+
+
+@dataclass(frozen=True)
+class Reservation:
+    robot: str
+    start_s: float
+    end_s: float
+    land_s: float
+    columns: frozenset[Column]
+    """Where the cycle stands and lands, grown by NEAR_CELLS."""
+    landed: frozenset[Column]
+
+
+@dataclass
+class StructureOutcome:
+    """How one structure copy's build went."""
+
+    copy_id: str
+    placements_planned: int
+    placed: int = 0
+    supports: int = 0
+    moves: int = 0
+    step_on_moves: int = 0
+    finish_s: float = 0.0
+    failed: list[tuple[int | None, str, str]] = field(default_factory=list)
+    """(block index or None for a plate, robot, reason)."""
+
+
+@dataclass(frozen=True)
+class FleetResult:
+    """A fleet simulation: every event, each structure's outcome, and the coordination costs."""
+
+    events: tuple[FleetEvent, ...]
+    structures: tuple[StructureOutcome, ...]
+    conflicts: int
+    """Deferrals of rule 4 (two robots' cycles in one column at one time)."""
+    reassigned: int
+    """Blocks moved from a robot that dropped out to another."""
+    sim_time_s: float
+    wall_s: float
+    cycles_planned: int
+
+    @property
+    def placements(self) -> int:
+        return sum(s.placed for s in self.structures)
+
+
+@dataclass
+class _Copy:
+    """A structure copy's state during the simulation."""
+
+    placed: PlacedStructure
+    units: list[BlockPlacement]
+    source: list[int]
+    waves: list[dict[int, deque[int]]]
+    tier: int = 0
+    release_s: float = 0.0
+    tier_end_s: float = 0.0
+    bounds: tuple[int, int, int, int] = (0, 0, 0, 0)
+    """The footprint grown by WORLD_MARGIN_CELLS: the world the twin is sent."""
+    cells: set[Cell] = field(default_factory=set)
+    """Cells its robots placed (blocks and climb plates)."""
+    neighbours: list[str] = field(default_factory=list)
+    """Copies whose bounds meet this one's."""
+
+
+def _meet(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> bool:
+    return a[0] <= b[2] and b[0] <= a[2] and a[1] <= b[3] and b[1] <= a[3]
+
+
+def _unit_cells(b: BlockPlacement) -> list[Cell]:
+    return [
+        (int(i), int(j), int(k))
+        for i, j, k in placement_cells(b.block, b.yaw_quarter_turns, b.anchor)
+    ]
+
+
+class _Sim:
+    def __init__(
+        self,
+        layout: Layout,
+        planner: CyclePlanner,
+        drop_s: Mapping[str, float],
+        real_mode: bool | None,
+    ) -> None:
+        self.planner = planner
+        self.events: list[FleetEvent] = []
+        self.reservations: list[Reservation] = []
+        self.by_column: dict[Column, list[int]] = {}
+        self.conflicts = 0
+        self.reassigned = 0
+        self.cycles = 0
+        self.copies: dict[str, _Copy] = {}
+        self.robots: list[FleetRobot] = []
+        self.outcomes: dict[str, StructureOutcome] = {}
+        for s in layout.structures:
+            units: list[BlockPlacement] = []
+            source: list[int] = []
+            for idx, b in enumerate(s.blocks):
+                for name, yaw, anchor in member_placements(b.block, b.yaw_quarter_turns, b.anchor):
+                    units.append(BlockPlacement(block=name, yaw_quarter_turns=yaw, anchor=anchor))
+                    source.append(idx)
+            stripes = stock_stripes(units, len(s.robots))
+            owners = partition(units, stripes)
+            waves = [{r: deque(q) for r, q in w.queues.items()} for w in gated_waves(units, owners)]
+            i0, j0, i1, j1 = s.footprint
+            m = WORLD_MARGIN_CELLS
+            copy = _Copy(s, units, source, waves, bounds=(i0 - m, j0 - m, i1 + m, j1 + m))
+            self.copies[s.copy_id] = copy
+            self.outcomes[s.copy_id] = StructureOutcome(s.copy_id, len(units))
+            rm = s.real_mode if real_mode is None else real_mode
+            for r, stripe in enumerate(stripes):
+                name = robot_id(s.copy_id, r)
+                self.robots.append(
+                    FleetRobot(name, s.copy_id, r, stripe, rm, drop_s=drop_s.get(name))
+                )
+
+        for a in self.copies.values():
+            a.neighbours = [
+                b.placed.copy_id for b in self.copies.values()
+                if b is not a and _meet(a.bounds, b.bounds)
+            ]  # fmt: skip
+
+    # -- the world the twin is sent -------------------------------------------------------
+    def _request(self, rob: FleetRobot, block: BlockPlacement, support: bool,
+                 home: StanceState) -> CycleRequest:  # fmt: skip
+        copy = self.copies[rob.copy_id]
+        i0, j0, i1, j1 = copy.bounds
+        near = list(copy.cells)
+        for other in copy.neighbours:
+            near += [c for c in self.copies[other].cells if i0 <= c[0] <= i1 and j0 <= c[1] <= j1]
+        others = [
+            o.home for o in self.robots
+            if o is not rob and i0 <= o.stripe.pad_i <= i1 and j0 <= o.stripe.pad_j <= j1
+        ]  # fmt: skip
+        return CycleRequest(
+            cells=np.asarray(near, dtype=np.int32).reshape(-1, 3),
+            robots=others,
+            start=rob.home,
+            home=home,
+            block=block,
+            support=support,
+            real_mode=rob.real_mode and not support,
+        )
+
+    # -- scheduling ---------------------------------------------------------------------
+    def _candidates(self, cols: set[Column]) -> set[int]:
+        out: set[int] = set()
+        for c in cols:
+            out.update(self.by_column.get(c, ()))
+        return out
+
+    def _schedule(
+        self, rob: FleetRobot, reply: CycleReply, earliest_s: float
+    ) -> tuple[float, int, Reservation]:
+        """The start time of a planned cycle under rules 1-4 (module docstring), the deferrals
+        rule 4 made, and the reservation it would hold (not yet committed)."""
+        stood: set[Column] = set()
+        for st in reply.steps:
+            stood |= stance_columns(st.stance)
+        landed = {(int(c[0]), int(c[1])) for c in reply.landed_cells.tolist()}
+        cols = _grow(stood | landed, NEAR_CELLS)
+        land_cols = _grow(landed, NEAR_CELLS)
+        offset = 0.0
+        for st in reply.steps:
+            offset += st.duration_s
+            if st.kind in ("place", "support"):
+                break
+        d = reply.duration_s
+        near = [self.reservations[i] for i in sorted(self._candidates(cols | land_cols))]
+        s = earliest_s
+        for r in near:  # rule 2: what it was planned against has landed
+            if r.landed & cols:
+                s = max(s, r.land_s)
+        deferred = 0
+        for _ in range(2 * len(near) + 1):  # rules 3 and 4 push s only later: bounded
+            moved = False
+            for r in near:
+                if r.columns & land_cols and s + offset < r.end_s:  # rule 3
+                    s, moved = r.end_s - offset, True
+                if r.robot != rob.name and r.columns & cols and r.start_s < s + d and s < r.end_s:
+                    s, moved = r.end_s, True  # rule 4: defer and retry
+                    deferred += 1
+            if not moved:
+                break
+        return s, deferred, Reservation(rob.name, s, s + d, s + offset, frozenset(cols),
+                                        frozenset(landed))  # fmt: skip
+
+    def _commit(self, res: Reservation, deferred: int) -> None:
+        self.conflicts += deferred
+        self.reservations.append(res)
+        for c in res.columns:
+            self.by_column.setdefault(c, []).append(len(self.reservations) - 1)
+
+    def run_cycle(self, rob: FleetRobot, block: BlockPlacement, idx: int | None) -> bool | None:
+        """Plan, schedule and record one cycle; False if the twin found none, None if it would
+        start at or after the robot's drop-out time (nothing recorded: the robot drops)."""
+        copy = self.copies[rob.copy_id]
+        out = self.outcomes[rob.copy_id]
+        support = idx is None
+        home = (
+            pad_stance(rob.stripe, HALF_VOXELS_PER_VOXEL * (rob.pad_top + 1))
+            if support
+            else rob.home
+        )
+        block_idx = None if idx is None else copy.source[idx]
+        reply = self.planner(self._request(rob, block, support, home))
+        self.cycles += 1
+        if reply.status != "planned":
+            out.failed.append((block_idx, rob.name, reply.reason))
+            return False
+        start, deferred, res = self._schedule(rob, reply, max(rob.clock_s, copy.release_s))
+        if rob.drop_s is not None and start >= rob.drop_s:
+            return None
+        self._commit(res, deferred)
+        t = start
+        landed = tuple((int(i), int(j), int(k)) for i, j, k in reply.landed_cells.tolist())
+        for st in reply.steps:
+            cells = landed if st.kind in ("place", "support") else ()
+            self.events.append(FleetEvent(t, st.duration_s, rob.name, rob.copy_id, st.kind,
+                                          st.action, st.stance, block_idx, cells))  # fmt: skip
+            t += st.duration_s
+        rob.clock_s = t
+        copy.cells |= set(landed)
+        out.moves += reply.moves
+        out.step_on_moves += sum(st.kind == "step_on" for st in reply.steps)
+        out.finish_s = max(out.finish_s, t)
+        copy.tier_end_s = max(copy.tier_end_s, self.reservations[-1].land_s)
+        if support:
+            out.supports += 1
+            rob.pad_top += 1
+        else:
+            out.placed += 1
+        return True
+
+    def raise_pad(self, rob: FleetRobot, k_top: int) -> bool:
+        """Climb plates onto the robot's pad until its top is at course ``k_top``."""
+        while rob.pad_top < k_top:
+            i, j = rob.stripe.pad_i, rob.stripe.pad_j
+            plate = BlockPlacement(
+                block=CLIMB_PLATE, yaw_quarter_turns=0, anchor=(i, j, rob.pad_top)
+            )
+            if not self.run_cycle(rob, plate, None):
+                return False
+        return True
+
+    # -- the main loop ------------------------------------------------------------------
+    def _drop(self, rob: FleetRobot) -> None:
+        """The robot stops; its remaining blocks go to the nearest robots still working."""
+        rob.alive = False
+        copy = self.copies[rob.copy_id]
+        alive = [o for o in self.robots if o.copy_id == rob.copy_id and o.alive]
+        for wave in copy.waves:
+            left = list(wave.pop(rob.index, ()))
+            if not left:
+                continue
+            if not alive:
+                for u in left:
+                    self.outcomes[rob.copy_id].failed.append(
+                        (copy.source[u], rob.name, "no robot of the structure is left to place it")
+                    )
+                continue
+            owners = partition([copy.units[u] for u in left], [o.stripe for o in alive])
+            for u, owner in zip(left, owners, strict=True):
+                wave.setdefault(owner, deque()).append(u)
+                self.reassigned += 1
+            for q in wave.values():  # keep the certified order within the tier
+                ordered = sorted(q)
+                q.clear()
+                q.extend(ordered)
+
+    def _advance_tiers(self) -> None:
+        for copy in self.copies.values():
+            while copy.tier < len(copy.waves) and not any(copy.waves[copy.tier].values()):
+                copy.tier += 1
+                copy.release_s = max(copy.release_s, copy.tier_end_s)
+
+    def run(self) -> None:
+        total = sum(len(c.units) for c in self.copies.values())
+        for _ in range(total + 2 * len(self.robots) + 1):  # one unit or one drop-out per pass
+            self._advance_tiers()
+            ready = [
+                r for r in self.robots
+                if r.alive and (c := self.copies[r.copy_id]).tier < len(c.waves)
+                and c.waves[c.tier].get(r.index)
+            ]  # fmt: skip
+            if not ready:
+                return
+            rob = min(ready, key=lambda r: (r.clock_s, r.name))
+            copy = self.copies[rob.copy_id]
+            if rob.drop_s is not None and max(rob.clock_s, copy.release_s) >= rob.drop_s:
+                self._drop(rob)
+                continue
+            queue = copy.waves[copy.tier][rob.index]
+            u = queue.popleft()
+            b = copy.units[u]
+            raised = self.raise_pad(rob, max(c[2] for c in _unit_cells(b)))
+            done = self.run_cycle(rob, b, u) if raised else raised
+            if done is None:  # it would start after the robot drops out
+                queue.appendleft(u)
+                self._drop(rob)
+            elif raised is False:
+                self.outcomes[rob.copy_id].failed.append(
+                    (copy.source[u], rob.name, "its climb plate could not be placed")
+                )
+
+
+def simulate(
+    layout: Layout,
+    planner: CyclePlanner,
+    drop_s: Mapping[str, float] | None = None,
+    real_mode: bool | None = None,
+) -> FleetResult:
+    """Build every structure of ``layout`` with its fleet on one clock (module docstring).
+    drop_s: robot name -> the simulated time it drops out; real_mode: force step-on mode on or
+    off for every robot (None: each structure's own flag)."""
+    t0 = time.perf_counter()
+    sim = _Sim(layout, planner, drop_s or {}, real_mode)
+    sim.run()
+    events = tuple(sorted(sim.events, key=lambda e: (e.time_s, e.robot)))
+    end = max((e.time_s + e.duration_s for e in events), default=0.0)
+    return FleetResult(
+        events, tuple(sim.outcomes.values()), sim.conflicts, sim.reassigned, end,
+        time.perf_counter() - t0, sim.cycles,
+    )  # fmt: skip
+
+
+def occupancy_clashes(events: Sequence[FleetEvent]) -> list[tuple[str, str, float]]:
+    """Pairs of robots standing in one column at one time: (robot, robot, time). Each event's
+    stance is held from the event's end to the next event's start of the same robot (and the
+    moving span of an event covers the stances before and after it)."""
+    spans: dict[str, list[tuple[float, float, set[Column]]]] = {}
+    by_robot: dict[str, list[FleetEvent]] = {}
+    for e in events:
+        by_robot.setdefault(e.robot, []).append(e)
+    for robot, evs in by_robot.items():
+        evs.sort(key=lambda e: e.time_s)
+        prev: set[Column] | None = None
+        out: list[tuple[float, float, set[Column]]] = []
+        for e in evs:
+            cols = stance_columns(e.stance)
+            out.append((e.time_s, e.time_s + e.duration_s, cols | (prev or set())))
+            prev = cols
+        spans[robot] = out
+    clashes: list[tuple[str, str, float]] = []
+    names = sorted(spans)
+    for a_i, a in enumerate(names):
+        for b in names[a_i + 1 :]:
+            for s0, s1, ca in spans[a]:
+                for t0, t1, cb in spans[b]:
+                    if s0 < t1 and t0 < s1 and ca & cb:
+                        clashes.append((a, b, max(s0, t0)))
+    return clashes

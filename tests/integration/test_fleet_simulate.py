@@ -1,0 +1,111 @@
+"""The fleet's simulation (§5.1.2-5.1.3) with every cycle planned by a real twin on loopback."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import pytest
+
+from deploy.site import Site
+from proto.client import Client, connect
+from proto.fleet import Pose, SceneStructure, VillageScene
+from proto.messages import BlockPlacement
+from proto.twin import BUILD, CYCLE, BuildRequest
+from services.fleet.scene import merge_scene
+from services.fleet.simulate import FleetResult, occupancy_clashes, simulate
+from tests.support import free_port
+
+pytestmark = pytest.mark.integration
+
+SITE = "fleet-sim"
+
+SQUARE = [  # a 6x6x2 slab of 2x2 blocks, course by course
+    BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(i, j, k))
+    for k in range(2)
+    for i in range(0, 6, 2)
+    for j in range(0, 6, 2)
+]
+
+
+@pytest.fixture(scope="module")
+def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Client]:
+    with (
+        Site(
+            name=SITE,
+            listen=(f"tcp/127.0.0.1:{free_port()}",),
+            services=["twin"],
+            log_dir=tmp_path_factory.mktemp("logs"),
+            data_dir=tmp_path_factory.mktemp("data"),
+        ) as site,
+        connect(site=SITE, endpoint=site.endpoint, timeout_s=120) as c,
+    ):
+        yield c
+
+
+@pytest.fixture(scope="module")
+def alone(client: Client) -> FleetResult:
+    """The slab built by one robot."""
+    return run(client, square(1))
+
+
+def run(client: Client, scene: VillageScene, **kw: object) -> FleetResult:
+    return simulate(merge_scene(scene), lambda req: client.call(CYCLE, req), **kw)  # type: ignore[arg-type]
+
+
+def square(robots: int, poses: list[Pose] | None = None) -> VillageScene:
+    entry = SceneStructure(
+        id="sq", name="slab", blocks=SQUARE, robots=robots, poses=poses or [Pose()]
+    )
+    return VillageScene(name="village", structures=[entry])
+
+
+def placed_cells(result: FleetResult, structure: str) -> list[tuple[int, int, int]]:
+    return [
+        c for e in result.events if e.structure == structure and e.kind == "place" for c in e.cells
+    ]
+
+
+def test_a_one_robot_fleet_is_the_twins_own_build(client: Client, alone: FleetResult) -> None:
+    """One robot on one structure: the same cycles, moves and clock as the twin's build job."""
+    fleet = alone
+    twin = client.run_job(BUILD, BuildRequest(name="slab", blocks=SQUARE), timeout_s=120)
+    (out,) = fleet.structures
+    assert out.placed == twin.placements_done == 18 and out.supports == twin.supports_placed
+    assert out.moves == twin.total_moves and fleet.sim_time_s == pytest.approx(twin.sim_time_s)
+    assert fleet.conflicts == 0 and not out.failed
+
+
+@pytest.mark.parametrize("robots", [2, 4])
+def test_a_fleet_places_every_block_once_without_two_robots_in_one_column(
+    client: Client, alone: FleetResult, robots: int
+) -> None:
+    result = run(client, square(robots))
+    (out,) = result.structures
+    cells = placed_cells(result, "sq")
+    assert out.placed == out.placements_planned == 18 and not out.failed
+    assert len(cells) == len(set(cells)) == 72
+    assert occupancy_clashes(result.events) == []
+    assert {e.robot for e in result.events} == {f"sq:{r}" for r in range(robots)}
+    assert result.sim_time_s < alone.sim_time_s  # more robots, sooner done
+
+
+def test_a_robot_that_drops_out_leaves_its_work_to_the_others(client: Client) -> None:
+    """sq:1 drops out at 200 s (after its cycle in progress): the slab is still finished."""
+    result = run(client, square(2), drop_s={"sq:1": 200.0})
+    (out,) = result.structures
+    assert out.placed == 18 and not out.failed and result.reassigned > 0
+    starts = [e.time_s for e in result.events if e.robot == "sq:1" and e.kind == "pickup"]
+    assert starts and max(starts) < 200.0  # no cycle of its own begins after it drops out
+    assert len(set(placed_cells(result, "sq"))) == 72
+    assert occupancy_clashes(result.events) == []
+
+
+def test_a_village_builds_its_copies_in_parallel(client: Client, alone: FleetResult) -> None:
+    """Two copies of the slab, one robot each, on one clock: both finish as soon as one alone."""
+    village = run(client, square(1, [Pose(), Pose(offset_cells=(14, 0), yaw_quarter_turns=1)]))
+    assert [s.copy_id for s in village.structures] == ["sq-1", "sq-2"]
+    assert all(s.placed == 18 and not s.failed for s in village.structures)
+    assert {e.robot for e in village.events} == {"sq-1:0", "sq-2:0"}
+    assert village.sim_time_s == pytest.approx(alone.sim_time_s, rel=0.2)
+    assert not set(placed_cells(village, "sq-1")) & set(placed_cells(village, "sq-2"))
+    assert occupancy_clashes(village.events) == []
