@@ -233,17 +233,18 @@ import json
 import zenoh
 
 KEY = "lt/{site}/@v1/voxeliser/rpc/voxelise"
-conf = zenoh.Config.from_json5(json.dumps({{
+CONFIG = {{
     "mode": "client",
     "connect": {{"endpoints": ["tcp/127.0.0.1:7447"]}},
     "scouting": {{"multicast": {{"enabled": False}}}},
     # a secured site: "tls/HOST:7447" above, and
     # "transport": {{"link": {{"tls": {{"root_ca_certificate": "certs/ca.pem"}}}},
     #               "auth": {{"usrpwd": {{"user": "viewer", "password": "..."}}}}}},
-}}))
-with zenoh.open(conf) as session:
-    for reply in session.get(KEY, payload=json.dumps({{"structure": "simple-bench"}}),
-                             encoding=zenoh.Encoding("application/json"), timeout=30):
+}}
+REQUEST = json.dumps({{"structure": "simple-bench"}})
+JSON = zenoh.Encoding("application/json")
+with zenoh.open(zenoh.Config.from_json5(json.dumps(CONFIG))) as session:
+    for reply in session.get(KEY, payload=REQUEST, encoding=JSON, timeout=30):
         if reply.ok is not None:
             print(json.loads(reply.ok.payload.to_bytes())["n_cells"])
         else:

@@ -16,6 +16,7 @@ import zenoh
 from deploy import (
     cli_bridge,
     cli_evolver,
+    cli_fleet,
     cli_planner,
     cli_site,
     cli_stability,
@@ -51,6 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     cli_planner.add_commands(subs)
     cli_evolver.add_commands(subs)
     cli_twin.add_commands(subs)
+    cli_fleet.add_commands(subs)
     cli_bridge.add_commands(subs)
     p = add_command(
         subs,

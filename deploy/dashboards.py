@@ -5,8 +5,8 @@
 Every expression names only metrics the services export (``lt_*``, see ``proto/observe.py`` and
 each ``services/*/service.py``); tests/deploy/test_monitoring.py checks each name against the
 services' real registries. ``latticetwin-bridge.json`` reads the bridge's metrics and is
-checked once the bridge service is in the tree. Fleet progress per structure has no panel yet:
-the fleet service, which would export it, does not exist.
+checked once the bridge service is in the tree. The site dashboard's fleet panels read the fleet
+service's progress per structure copy.
 """
 
 from __future__ import annotations
@@ -264,6 +264,28 @@ def site_dashboard() -> Any:
             description="started, resumed, or from_store (answered from the job store).",
         ),
         _panel(
+            "Fleet progress per structure",
+            [
+                (
+                    f"max by (structure) (lt_fleet_blocks_placed{{{SITE}}}) / "
+                    f"max by (structure) (lt_fleet_blocks_planned{{{SITE}}})",
+                    "{{structure}}",
+                )
+            ],
+            unit="percentunit",
+            description="Blocks placed over blocks planned, per structure copy of the running "
+            "or last fleet build (§5.1.3).",
+        ),
+        _panel(
+            "Fleet: cycle planning time and conflicts",
+            [
+                *_quantiles("lt_fleet_cycle_plan_seconds", "host", "{{host}}"),
+                (f"sum(rate(lt_fleet_conflicts_total{{{SITE}}}{rate}))", "conflicts/s"),
+            ],
+            description="Wall time of one cycle query to the twin; cycles deferred for another "
+            "robot (defer-and-retry, §5.1.2).",
+        ),
+        _panel(
             "Voxeliser: triangles and time per mesh",
             [
                 (f"sum(rate(lt_voxeliser_triangles_total{{{SITE}}}{rate}))", "triangles/s"),
@@ -274,8 +296,8 @@ def site_dashboard() -> Any:
     return _dashboard(
         "lt-site",
         "LatticeTwin site",
-        "Services, requests, errors, latency, stability solves, planner training and jobs of "
-        "a LatticeTwin site. Fleet progress per structure is added with the fleet service.",
+        "Services, requests, errors, latency, stability solves, planner training, fleet "
+        "progress and jobs of a LatticeTwin site.",
         panels,
     )
 

@@ -21,6 +21,8 @@ from pydantic import Field
 from proto.lattice import PITCH_M
 from proto.messages import Array, BlockPlacement, Message
 from proto.planner import PlanReply
+from proto.procedures import JobProcedure, Procedure
+from proto.twin import RobotEvent
 
 SCENE_SCHEMA: Final[int] = 2
 """The village import schema's version (§5.1.3: "The import schema (v2)")."""
@@ -101,3 +103,86 @@ def handoff_from_plan(
         supports=supports,
         certified=plan.buildable,
     )
+
+
+class SceneRequest(Message):
+    """A scene or a handoff (exactly one) to lay out."""
+
+    scene: VillageScene | None = None
+    handoff: Handoff | None = None
+
+
+class PlacedSummary(Message):
+    """One copy of a structure on the site: its footprint (i0, j0, i1, j1), blocks, cells
+    and robots."""
+
+    copy_id: str
+    structure_id: str
+    name: str
+    footprint: tuple[int, int, int, int]
+    blocks: int
+    cells: int
+    robots: list[str]
+
+
+class SceneReply(Message):
+    """The merged layout."""
+
+    name: str
+    structures: list[PlacedSummary]
+    placements: int
+    robots: list[str]
+
+
+class FleetBuildRequest(SceneRequest):
+    """Build a scene or a handoff with its fleets on one clock (§5.1.2-5.1.3). real_mode:
+    step-on for every robot (None: each structure's flag); drop_out_s: robot name -> the
+    simulated second it drops out; play: publish every robot state on
+    ``lt/{site}/@v1/fleet/evt/robots/{i}``, i the robot's index in the reply's ``robots``."""
+
+    real_mode: bool | None = None
+    drop_out_s: dict[str, float] = Field(default_factory=dict)
+    play: bool = True
+
+
+class StructureBuild(Message):
+    """How one copy's build went; failed: "block i (robot): reason" per unplaced block."""
+
+    copy_id: str
+    placements_planned: int
+    placed: int
+    supports: int
+    moves: int
+    step_on_moves: int
+    finish_s: float
+    failed: list[str]
+
+
+class FleetBuildReply(Message):
+    """The scene's build: per-structure outcomes, the coordination costs and the timeline
+    (``events`` robot ids index ``robots``; at most MAX_REPLY_EVENTS of them, the rest counted
+    in ``events_omitted``)."""
+
+    name: str
+    robots: list[str]
+    structures: list[StructureBuild]
+    placements: int
+    moves: int
+    conflicts: int
+    reassigned: int
+    sim_time_s: float
+    wall_s: float
+    cycles_planned: int
+    events: list[RobotEvent]
+    events_omitted: int
+
+
+MAX_REPLY_EVENTS: Final[int] = 50_000
+"""Events a build reply carries at most (a 10,000-placement village has about 250,000)."""
+
+SERVICE: Final[str] = "fleet"
+SCENE: Final = Procedure(SERVICE, "scene", SceneRequest, SceneReply)
+BUILD: Final = JobProcedure(SERVICE, "build", FleetBuildRequest, FleetBuildReply)
+"""A job: answers ``JobSubmitted`` at once, publishes progress and robot states, stores the
+``FleetBuildReply``."""
+ROBOT_TOPIC: Final[str] = "robots"

@@ -9,8 +9,14 @@ stance on its pad as an obstacle. Before a block whose top course is k the robot
 its pad with 2x2 climb plates until the pad's top is course k (Fig. 5.3d's column, rising
 with its own structure; a plate is a *support*), as the twin's single-structure executor does.
 
-**Time.** Cycles are planned one at a time, by the robot with the earliest clock, and placed on
-that robot's own clock. A planned cycle then starts at the earliest time at which
+**Order.** Within a tier each robot keeps the certified order of its own blocks, and a block
+waits for every block before it in the certified order that touches it (below it, under its
+overhang, above its seat or beside it, ``touching_earlier``), whoever places that one: robots
+reorder only blocks that do not touch.
+
+**Time.** Cycles are planned one at a time, by the robot with the earliest clock whose next
+block is ready, and placed on that robot's own clock. A planned cycle then starts at the
+earliest time at which
 
 1. its tier is released (every block of the tier below has landed, Fig. 5.3c);
 2. every block planned before it near where it walks has landed (it was planned against them);
@@ -50,6 +56,9 @@ from services.fleet.scene import Layout, PlacedStructure
 
 CyclePlanner = Callable[[CycleRequest], CycleReply]
 """The twin's ``cycle`` procedure (over the bus in the service)."""
+
+OnPlaced = Callable[[str, int, int], None]
+"""Called after each structure placement: (copy id, placed so far, placements planned)."""
 
 Cell = tuple[int, int, int]
 Column = tuple[int, int]
@@ -193,6 +202,30 @@ class _Copy:
     """Cells its robots placed (blocks and climb plates)."""
     neighbours: list[str] = field(default_factory=list)
     """Copies whose bounds meet this one's."""
+    deps: list[set[int]] = field(default_factory=list)
+    """For each unit, the earlier units (certified order) it touches (``touching_earlier``)."""
+    done: set[int] = field(default_factory=set)
+    """Units planned (placed or reported)."""
+
+    def ready(self, u: int) -> bool:
+        return self.deps[u] <= self.done
+
+
+def touching_earlier(units: Sequence[BlockPlacement]) -> list[set[int]]:
+    """For each unit, the units before it in the certified order whose plan columns meet its
+    own grown by one cell: below it, under its overhang, above its seat, or beside it (a
+    lateral snap-fit it may lean on). Robots keep the certified order between such pairs and
+    only reorder blocks that do not touch."""
+    cols = [{(c[0], c[1]) for c in _unit_cells(b)} for b in units]
+    owner: dict[Column, list[int]] = {}
+    for u, cs in enumerate(cols):
+        for c in cs:
+            owner.setdefault(c, []).append(u)
+    out: list[set[int]] = []
+    for u, cs in enumerate(cols):
+        near = _grow(cs, 1)
+        out.append({v for c in near for v in owner.get(c, ()) if v < u})
+    return out
 
 
 def _meet(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> bool:
@@ -213,8 +246,10 @@ class _Sim:
         planner: CyclePlanner,
         drop_s: Mapping[str, float],
         real_mode: bool | None,
+        on_placed: OnPlaced | None = None,
     ) -> None:
         self.planner = planner
+        self.on_placed = on_placed
         self.events: list[FleetEvent] = []
         self.reservations: list[Reservation] = []
         self.by_column: dict[Column, list[int]] = {}
@@ -236,7 +271,8 @@ class _Sim:
             waves = [{r: deque(q) for r, q in w.queues.items()} for w in gated_waves(units, owners)]
             i0, j0, i1, j1 = s.footprint
             m = WORLD_MARGIN_CELLS
-            copy = _Copy(s, units, source, waves, bounds=(i0 - m, j0 - m, i1 + m, j1 + m))
+            copy = _Copy(s, units, source, waves, bounds=(i0 - m, j0 - m, i1 + m, j1 + m),
+                         deps=touching_earlier(units))  # fmt: skip
             self.copies[s.copy_id] = copy
             self.outcomes[s.copy_id] = StructureOutcome(s.copy_id, len(units))
             rm = s.real_mode if real_mode is None else real_mode
@@ -362,6 +398,8 @@ class _Sim:
             rob.pad_top += 1
         else:
             out.placed += 1
+            if self.on_placed is not None:
+                self.on_placed(rob.copy_id, out.placed, out.placements_planned)
         return True
 
     def raise_pad(self, rob: FleetRobot, k_top: int) -> bool:
@@ -413,7 +451,7 @@ class _Sim:
             ready = [
                 r for r in self.robots
                 if r.alive and (c := self.copies[r.copy_id]).tier < len(c.waves)
-                and c.waves[c.tier].get(r.index)
+                and (q := c.waves[c.tier].get(r.index)) and c.ready(q[0])
             ]  # fmt: skip
             if not ready:
                 return
@@ -430,7 +468,9 @@ class _Sim:
             if done is None:  # it would start after the robot drops out
                 queue.appendleft(u)
                 self._drop(rob)
-            elif raised is False:
+                continue
+            copy.done.add(u)
+            if raised is False:
                 self.outcomes[rob.copy_id].failed.append(
                     (copy.source[u], rob.name, "its climb plate could not be placed")
                 )
@@ -441,12 +481,13 @@ def simulate(
     planner: CyclePlanner,
     drop_s: Mapping[str, float] | None = None,
     real_mode: bool | None = None,
+    on_placed: OnPlaced | None = None,
 ) -> FleetResult:
     """Build every structure of ``layout`` with its fleet on one clock (module docstring).
     drop_s: robot name -> the simulated time it drops out; real_mode: force step-on mode on or
     off for every robot (None: each structure's own flag)."""
     t0 = time.perf_counter()
-    sim = _Sim(layout, planner, drop_s or {}, real_mode)
+    sim = _Sim(layout, planner, drop_s or {}, real_mode, on_placed)
     sim.run()
     events = tuple(sorted(sim.events, key=lambda e: (e.time_s, e.robot)))
     end = max((e.time_s + e.duration_s for e in events), default=0.0)

@@ -90,12 +90,12 @@ def test_a_fleet_places_every_block_once_without_two_robots_in_one_column(
 
 
 def test_a_robot_that_drops_out_leaves_its_work_to_the_others(client: Client) -> None:
-    """sq:1 drops out at 200 s (after its cycle in progress): the slab is still finished."""
-    result = run(client, square(2), drop_s={"sq:1": 200.0})
+    """sq:1 drops out at 1,200 s (after its cycle in progress): the slab is still finished."""
+    result = run(client, square(2), drop_s={"sq:1": 1200.0})
     (out,) = result.structures
     assert out.placed == 18 and not out.failed and result.reassigned > 0
     starts = [e.time_s for e in result.events if e.robot == "sq:1" and e.kind == "pickup"]
-    assert starts and max(starts) < 200.0  # no cycle of its own begins after it drops out
+    assert starts and max(starts) < 1200.0  # no cycle of its own begins after it drops out
     assert len(set(placed_cells(result, "sq"))) == 72
     assert occupancy_clashes(result.events) == []
 

@@ -38,7 +38,18 @@ from proto.evolver import (
     SupportsReply,
     SupportsRequest,
 )
-from proto.fleet import Handoff, Pose, SceneStructure, VillageScene
+from proto.fleet import (
+    FleetBuildReply,
+    FleetBuildRequest,
+    Handoff,
+    PlacedSummary,
+    Pose,
+    SceneReply,
+    SceneRequest,
+    SceneStructure,
+    StructureBuild,
+    VillageScene,
+)
 from proto.messages import (
     BlockPlacement,
     Empty,
@@ -252,6 +263,25 @@ SCENE_STRUCTURE = SceneStructure(
     blocks=[BlockPlacement(block="2x4", yaw_quarter_turns=0, anchor=(0, 0, 0))],
     robots=2,
     poses=[Pose(), Pose(offset_cells=(20, 0), yaw_quarter_turns=2)],
+)
+PLACED_SUMMARY = PlacedSummary(
+    copy_id="bench-1",
+    structure_id="bench",
+    name="simple bench",
+    footprint=(0, 0, 1, 3),
+    blocks=1,
+    cells=8,
+    robots=["bench-1:0"],
+)
+STRUCTURE_BUILD = StructureBuild(
+    copy_id="bench-1",
+    placements_planned=1,
+    placed=1,
+    supports=1,
+    moves=20,
+    step_on_moves=0,
+    finish_s=180.0,
+    failed=["block 3 (bench-1:0): no family validates from a reachable stance"],
 )
 EXAMPLES: dict[type[Message], Message] = {
     PlanRequest: PlanRequest(
@@ -603,6 +633,32 @@ EXAMPLES: dict[type[Message], Message] = {
     Pose: Pose(offset_cells=(10, 0), yaw_quarter_turns=1),
     SceneStructure: SCENE_STRUCTURE,
     VillageScene: VillageScene(name="village", structures=[SCENE_STRUCTURE]),
+    SceneRequest: SceneRequest(scene=VillageScene(name="village", structures=[SCENE_STRUCTURE])),
+    PlacedSummary: PLACED_SUMMARY,
+    SceneReply: SceneReply(
+        name="village", structures=[PLACED_SUMMARY], placements=1, robots=["bench-1:0"]
+    ),
+    FleetBuildRequest: FleetBuildRequest(
+        scene=VillageScene(name="village", structures=[SCENE_STRUCTURE]),
+        real_mode=True,
+        drop_out_s={"bench-1:1": 600.0},
+        play=False,
+    ),
+    StructureBuild: STRUCTURE_BUILD,
+    FleetBuildReply: FleetBuildReply(
+        name="village",
+        robots=["bench-1:0", "bench-1:1"],
+        structures=[STRUCTURE_BUILD],
+        placements=1,
+        moves=20,
+        conflicts=2,
+        reassigned=0,
+        sim_time_s=180.0,
+        wall_s=0.5,
+        cycles_planned=2,
+        events=[ROBOT_EVENT],
+        events_omitted=0,
+    ),
     LiveService: LiveService(service="voxeliser", instance="h-1"),
     SiteStatus: SiteStatus(
         site="local",

@@ -1,0 +1,174 @@
+"""``latticetwin fleet``: village scenes and fleet builds (§5.1), a client of the fleet service."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from deploy.cli_common import (
+    CliError,
+    add_command,
+    add_common,
+    emit,
+    run_job_with_bar,
+    site_client,
+)
+from deploy.cli_twin import BUILD_STAGES, FOOT_RGB, WORLD_RGB, _foot_cells
+from deploy.cli_voxel import voxelise_request
+from deploy.pictures import contact_sheet
+from proto.fleet import (
+    BUILD,
+    SCENE,
+    FleetBuildReply,
+    FleetBuildRequest,
+    Pose,
+    SceneRequest,
+    SceneStructure,
+    VillageScene,
+)
+from proto.planner import PLAN, PlanRequest
+from proto.voxeliser import VOXELISE
+
+COPY_GAP_CELLS = 6
+"""Clear cells between the copies ``--copies`` lays out (the stock stripes need four)."""
+
+
+def read_scene(path: Path) -> VillageScene:
+    """A village scene from a JSON file (the import schema v2 of §5.1.3)."""
+    try:
+        return VillageScene.model_validate_json(path.read_bytes())
+    except ValueError as exc:
+        raise CliError(f"{path} is not a village scene: {exc}".splitlines()[0]) from exc
+
+
+def planned_scene(client: Any, args: argparse.Namespace) -> VillageScene:
+    """TARGET voxelised and planned (the search), then laid out ``--copies`` times in a row."""
+    voxels = client.call(VOXELISE, voxelise_request(args.target, None, None, None))
+    name = Path(args.target).stem
+    plan = client.run_job(
+        PLAN, PlanRequest(target=voxels.grid, name=name, strategy="search"), args.job_timeout
+    )
+    width = int(np.asarray(voxels.grid.cells)[:, 0].max()) + 1
+    poses = [Pose(offset_cells=(k * (width + COPY_GAP_CELLS), 0)) for k in range(args.copies)]
+    entry = SceneStructure(
+        id=name.replace("_", "-")[:32],
+        name=name,
+        blocks=list(plan.structure.blocks),
+        robots=args.robots,
+        real_mode=args.real_mode,
+        poses=poses,
+    )
+    return VillageScene(name=name, structures=[entry])
+
+
+def save_fleet_picture(reply: FleetBuildReply, path: Path) -> Path:
+    """The village at a few points of the simulated clock, with every robot's feet (teal)."""
+    items: list[tuple[Any, str, Any]] = []
+    end = max(reply.sim_time_s, 1e-9)
+    for fraction in BUILD_STAGES:
+        t = fraction * end
+        placed = [e.cells for e in reply.events if e.time_s <= t and len(e.cells)]
+        built = np.concatenate(placed) if placed else np.zeros((0, 3), dtype=np.int32)
+        last = {e.robot: e.stance for e in reply.events if e.time_s <= t}
+        feet = _foot_cells(last.values())
+        shown = np.concatenate([built.astype(np.int64), feet])
+        colours = np.concatenate(
+            [np.tile(WORLD_RGB, (len(built), 1)), np.tile(FOOT_RGB, (len(feet), 1))]
+        )
+        items.append((shown, f"{t / 60.0:.0f} min: {len(built)} cells", colours))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    contact_sheet(items, columns=len(items)).save(path, "PNG")
+    return path
+
+
+def cmd_scene(args: argparse.Namespace) -> None:
+    with site_client(args) as client:
+        reply = client.call(SCENE, SceneRequest(scene=read_scene(args.file)))
+    human = f"{reply.name}: {len(reply.structures)} structures, {reply.placements} blocks, "
+    human += f"{len(reply.robots)} robots"
+    for s in reply.structures:
+        human += (
+            f"\n  {s.copy_id}: {s.blocks} blocks at {s.footprint}, robots {', '.join(s.robots)}"
+        )
+    emit(args, json.loads(reply.model_dump_json()), human)
+
+
+def _drops(values: list[str]) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for v in values:
+        name, _, seconds = v.partition("=")
+        try:
+            out[name] = float(seconds)
+        except ValueError as exc:
+            raise CliError(f"--drop wants ROBOT=SECONDS, not {v!r}") from exc
+    return out
+
+
+def cmd_build(args: argparse.Namespace) -> None:
+    if (args.file is None) == (args.target is None):
+        raise CliError("give a scene FILE or --structure TARGET")
+    with site_client(args) as client:
+        scene = read_scene(args.file) if args.file is not None else planned_scene(client, args)
+        request = FleetBuildRequest(
+            scene=scene, real_mode=args.real_mode or None, drop_out_s=_drops(args.drop)
+        )
+        reply = run_job_with_bar(client, BUILD, request, f"fleet {scene.name}", args)
+    human = (
+        f"{reply.name}: {reply.placements} placements by {len(reply.robots)} robots, "
+        f"{reply.moves} moves, simulated {reply.sim_time_s / 60.0:.1f} min, {reply.conflicts} "
+        f"conflicts deferred, {reply.reassigned} blocks reassigned; {reply.cycles_planned} "
+        f"cycles planned in {reply.wall_s:.1f} s"
+    )
+    for s in reply.structures:
+        human += (
+            f"\n  {s.copy_id}: {s.placed} of {s.placements_planned} placed, {s.supports} climb "
+            f"plates, {s.moves} moves, done at {s.finish_s / 60.0:.1f} min"
+        )
+        human += "".join(f"\n    failed: {f}" for f in s.failed[:5])
+    result: dict[str, Any] = json.loads(reply.model_dump_json(exclude={"events"}))
+    result["events"] = len(reply.events)
+    if args.out is not None:
+        picture = save_fleet_picture(reply, args.out / f"{reply.name}.fleet.png")
+        result["files"] = {"picture": str(picture)}
+        human += f"\n  wrote {picture}"
+    emit(args, result, human)
+
+
+def add_commands(subs: Any) -> None:
+    p = add_command(
+        subs,
+        "fleet",
+        "village scenes and fleet builds: many robots, many structures, one clock (§5.1)",
+        "latticetwin fleet build --structure simple-bench --robots 2 --copies 2",
+        lambda a: None,
+    )
+    fsubs = p.add_subparsers(dest="action", required=True, metavar="ACTION")
+    q = add_command(
+        fsubs,
+        "scene",
+        "lay a village scene (JSON, schema v2) out on the lattice and list it",
+        "latticetwin fleet scene village.json",
+        cmd_scene,
+    )
+    add_common(q)
+    q.add_argument("file", type=Path, help="the scene, JSON")
+    q = add_command(
+        fsubs,
+        "build",
+        "build a scene (or a planned structure, copied) with its fleets on one clock",
+        "latticetwin fleet build --structure simple-bench --robots 2 --out out/",
+        cmd_build,
+    )
+    add_common(q)
+    q.add_argument("file", type=Path, nargs="?", default=None, help="the scene, JSON")
+    q.add_argument("--structure", dest="target", default=None, help="plan this target instead")
+    q.add_argument("--robots", type=int, default=2, help="robots per structure (--structure)")
+    q.add_argument("--copies", type=int, default=1, help="copies in a row (--structure)")
+    q.add_argument("--real-mode", action="store_true", help="step back onto each placed block")
+    q.add_argument("--drop", action="append", default=[], help="ROBOT=SECONDS: a drop-out")
+    q.add_argument("--job-timeout", type=float, default=3600.0, help="how long to wait, s")
+    q.add_argument("--out", type=Path, default=None, help="write a picture of the build")
