@@ -36,6 +36,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/planner.py
 	$(BIN)/python bench/evolver.py
 	$(BIN)/python bench/twin.py
+	$(BIN)/python bench/fleet.py
 	$(BIN)/python bench/bridge.py
 
 clean:

@@ -138,9 +138,11 @@ class FleetBuildRequest(SceneRequest):
     """Build a scene or a handoff with its fleets on one clock (§5.1.2-5.1.3). real_mode:
     step-on for every robot (None: each structure's flag); drop_out_s: robot name -> the
     simulated second it drops out; play: publish every robot state on
-    ``lt/{site}/@v1/fleet/evt/robots/{i}``, i the robot's index in the reply's ``robots``."""
+    ``lt/{site}/@v1/fleet/evt/robots/{i}``, i the robot's index in the reply's ``robots``;
+    sequential: one robot of a structure moves at a time (Fig. 6.8's sequential modes)."""
 
     real_mode: bool | None = None
+    sequential: bool = False
     drop_out_s: dict[str, float] = Field(default_factory=dict)
     play: bool = True
 

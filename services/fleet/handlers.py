@@ -143,6 +143,11 @@ def handle_build(
 
     progress("layout", 0.0, f"{len(layout.structures)} structures, {len(layout.robots)} robots")
     result = simulate(
-        layout, planner, drop_s=request.drop_out_s, real_mode=request.real_mode, on_placed=placed
+        layout,
+        planner,
+        drop_s=request.drop_out_s,
+        real_mode=request.real_mode,
+        on_placed=placed,
+        sequential=request.sequential,
     )
     return layout, reply_of(layout, result)

@@ -196,6 +196,8 @@ class _Copy:
     tier: int = 0
     release_s: float = 0.0
     tier_end_s: float = 0.0
+    busy_until_s: float = 0.0
+    """When its last cycle ends (the sequential mode starts the next one there)."""
     bounds: tuple[int, int, int, int] = (0, 0, 0, 0)
     """The footprint grown by WORLD_MARGIN_CELLS: the world the twin is sent."""
     cells: set[Cell] = field(default_factory=set)
@@ -247,9 +249,11 @@ class _Sim:
         drop_s: Mapping[str, float],
         real_mode: bool | None,
         on_placed: OnPlaced | None = None,
+        sequential: bool = False,
     ) -> None:
         self.planner = planner
         self.on_placed = on_placed
+        self.sequential = sequential
         self.events: list[FleetEvent] = []
         self.reservations: list[Reservation] = []
         self.by_column: dict[Column, list[int]] = {}
@@ -376,7 +380,10 @@ class _Sim:
         if reply.status != "planned":
             out.failed.append((block_idx, rob.name, reply.reason))
             return False
-        start, deferred, res = self._schedule(rob, reply, max(rob.clock_s, copy.release_s))
+        earliest = max(rob.clock_s, copy.release_s)
+        if self.sequential:
+            earliest = max(earliest, copy.busy_until_s)
+        start, deferred, res = self._schedule(rob, reply, earliest)
         if rob.drop_s is not None and start >= rob.drop_s:
             return None
         self._commit(res, deferred)
@@ -388,6 +395,7 @@ class _Sim:
                                           st.action, st.stance, block_idx, cells))  # fmt: skip
             t += st.duration_s
         rob.clock_s = t
+        copy.busy_until_s = max(copy.busy_until_s, t)
         copy.cells |= set(landed)
         out.moves += reply.moves
         out.step_on_moves += sum(st.kind == "step_on" for st in reply.steps)
@@ -482,12 +490,15 @@ def simulate(
     drop_s: Mapping[str, float] | None = None,
     real_mode: bool | None = None,
     on_placed: OnPlaced | None = None,
+    sequential: bool = False,
 ) -> FleetResult:
     """Build every structure of ``layout`` with its fleet on one clock (module docstring).
     drop_s: robot name -> the simulated time it drops out; real_mode: force step-on mode on or
-    off for every robot (None: each structure's own flag)."""
+    off for every robot (None: each structure's own flag); sequential: one robot of a
+    structure moves at a time (Fig. 6.8's sequential modes; the structures still run side by
+    side)."""
     t0 = time.perf_counter()
-    sim = _Sim(layout, planner, drop_s or {}, real_mode, on_placed)
+    sim = _Sim(layout, planner, drop_s or {}, real_mode, on_placed, sequential)
     sim.run()
     events = tuple(sorted(sim.events, key=lambda e: (e.time_s, e.robot)))
     end = max((e.time_s + e.duration_s for e in events), default=0.0)

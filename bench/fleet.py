@@ -1,0 +1,194 @@
+"""Fleet benchmark (§5.1.2-5.1.3, §6.4 Fig. 6.8): structures and villages built by their fleets.
+
+Each structure is planned by the search planner (certified, as the ``plan`` job does), then
+built by the fleet simulation (``services.fleet.simulate``) with every cycle planned by the
+twin's ``cycle`` handler in this process (the service's code path without the bus). Per row:
+placements, climb plates, moves, moves per cell, simulated build time in Fig. 6.8's three modes
+(sequential ideal, sequential with step-on, the fleet in parallel), the step-on overhead (the
+thesis: 26-37 % at two robots, 10 % at four on the voxel cart), conflicts deferred, and the
+wall seconds the simulation took. The village row lays several structures out side by side
+and compares its parallel time with the slowest of them built alone.
+
+    .venv/bin/python bench/fleet.py                              # the default rows
+    .venv/bin/python bench/fleet.py --rows simple-bench:2 voxel-cart:4
+    .venv/bin/python bench/fleet.py --village cantilever-half:2 simple-bench:2 --copies 2
+    .venv/bin/python bench/fleet.py --cube-village 20   # a cube village, placements per wall s
+
+The thesis's target: a 10,000-placement village simulates in under 5 minutes of wall clock.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from bench.planner import cells_of, judge, oracle
+from proto.fleet import Pose, SceneStructure, VillageScene
+from proto.messages import BlockPlacement
+from services.fleet.scene import Layout, block_cells, merge_scene
+from services.fleet.simulate import FleetResult, simulate
+from services.planner.executors import LocalExecutor
+from services.planner.plan import PlanSettings, plan_target
+from services.twin.handlers import handle_cycle
+
+THESIS_STEP_ON = {2: "26-37 %", 4: "10 %"}
+"""§6.4: the step-on overhead by fleet size."""
+
+GAP_CELLS = 6
+
+
+def planned_blocks(name: str) -> list[BlockPlacement]:
+    """The structure planned by the search planner, every prefix certified (as ``plan``)."""
+    executor = LocalExecutor(1)
+    try:
+        out = plan_target(cells_of(name), PlanSettings(strategy="search"), executor, oracle,
+                          judge=judge)  # fmt: skip
+    finally:
+        executor.close()
+    return [
+        BlockPlacement(block=s.block_name, yaw_quarter_turns=s.yaw,
+                       anchor=(int(s.anchor[0]), int(s.anchor[1]), int(s.anchor[2])))
+        for s in out.steps
+    ]  # fmt: skip
+
+
+def scene_of(entries: Sequence[tuple[str, list[BlockPlacement], int]], copies: int) -> Layout:
+    """Structures side by side along +x (each ``copies`` times), GAP_CELLS apart."""
+    structures: list[SceneStructure] = []
+    x = 0
+    for name, blocks, robots in entries:
+        every = np.concatenate([block_cells(b) for b in blocks])
+        width = int(every[:, 0].max() - every[:, 0].min()) + 1
+        poses = []
+        for _ in range(copies):
+            poses.append(Pose(offset_cells=(x, 0)))
+            x += width + GAP_CELLS
+        structures.append(
+            SceneStructure(id=name[:32], name=name, blocks=blocks, robots=robots, poses=poses)
+        )
+    return merge_scene(VillageScene(name="bench", structures=structures))
+
+
+def run(layout: Layout, real: bool, sequential: bool) -> FleetResult:
+    return simulate(layout, handle_cycle, real_mode=real, sequential=sequential)
+
+
+def hms(s: float) -> str:
+    h, rem = divmod(round(s), 3600)
+    m, sec = divmod(rem, 60)
+    return f"{h} h {m:02d} min" if h else f"{m} min {sec:02d} s"
+
+
+def row(label: str, layout: Layout, robots: int) -> None:
+    cells = sum(len(s.cells) for s in layout.structures)
+    t0 = time.perf_counter()
+    ideal = run(layout, False, True)
+    step_on = run(layout, True, True)
+    parallel = run(layout, False, False)
+    wall = time.perf_counter() - t0
+    placed = parallel.placements
+    planned = sum(s.placements_planned for s in parallel.structures)
+    plates = sum(s.supports for s in parallel.structures)
+    moves = sum(s.moves for s in parallel.structures)
+    overhead = 100.0 * (step_on.sim_time_s / ideal.sim_time_s - 1.0) if ideal.sim_time_s else 0.0
+    thesis = THESIS_STEP_ON.get(robots, "-")
+    print(
+        f"{label:<28} {placed:>5}/{planned:<5} {plates:>4} {moves:>6} {moves / cells:>6.2f} "
+        f"{hms(ideal.sim_time_s):>12} {hms(step_on.sim_time_s):>12} {hms(parallel.sim_time_s):>12}"
+        f" {overhead:>6.1f} % [{thesis:>8}] {parallel.conflicts:>5} {wall:>8.1f}",
+        flush=True,
+    )
+    failed = [f for s in parallel.structures for f in s.failed]
+    if failed:
+        print(f"{'':<28} {len(failed)} unplaced, e.g. block {failed[0][0]}: {failed[0][2]}")
+
+
+def header() -> None:
+    print(
+        f"{'structure (robots)':<28} {'placed':>11} {'plat':>4} {'moves':>6} {'mv/cell':>6} "
+        f"{'sequential':>12} {'seq+step-on':>12} {'parallel':>12} {'step-on':>8} "
+        f"{'[thesis]':>10} {'confl':>5} {'wall s':>8}"
+    )
+
+
+def cube_village(copies: int, edge: int = 4) -> None:
+    """``copies`` solid cubes of 2x2 blocks, one robot each: placements simulated per wall
+    second, and the 10,000-placement projection."""
+    blocks = [
+        BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(i, j, k))
+        for k in range(edge)
+        for i in range(0, edge, 2)
+        for j in range(0, edge, 2)
+    ]
+    layout = scene_of([(f"cube{edge}", blocks, 1)], copies)
+    t0 = time.perf_counter()
+    result = simulate(layout, handle_cycle)
+    wall = time.perf_counter() - t0
+    rate = result.placements / wall
+    print(
+        f"cube village: {copies} x {edge}^3 cubes, {result.placements} placements, "
+        f"{result.cycles_planned} cycles in {wall:.1f} s wall ({rate:.1f} placements/s); "
+        f"simulated {hms(result.sim_time_s)}; a 10,000-placement village at this rate: "
+        f"{10_000 / rate / 60.0:.1f} min (target < 5 min)"
+    )
+
+
+def parse(specs: Sequence[str]) -> list[tuple[str, int]]:
+    out = []
+    for spec in specs:
+        name, _, n = spec.partition(":")
+        out.append((name, int(n or 2)))
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--rows", nargs="*", default=["simple-bench:2", "voxel-cart:4"])
+    ap.add_argument(
+        "--village", nargs="*", default=["cantilever-half:2", "simple-bench:2"],
+        help="structures of the village row (NAME:ROBOTS)",
+    )  # fmt: skip
+    ap.add_argument("--copies", type=int, default=2, help="copies of each village structure")
+    ap.add_argument("--cube-village", type=int, default=10, help="cubes in the rate row (0: off)")
+    args = ap.parse_args()
+    cache: dict[str, list[BlockPlacement]] = {}
+
+    def blocks(name: str) -> list[BlockPlacement]:
+        if name not in cache:
+            t0 = time.perf_counter()
+            cache[name] = planned_blocks(name)
+            print(
+                f"  planned {name}: {len(cache[name])} blocks in {time.perf_counter() - t0:.1f} s"
+            )
+        return cache[name]
+
+    print("== fleet builds (Fig. 6.8's three modes; simulated time, 9.0 s per move)")
+    header()
+    for name, robots in parse(args.rows):
+        row(f"{name} ({robots})", scene_of([(name, blocks(name), robots)], 1), robots)
+    if args.village:
+        entries = [(n, blocks(n), r) for n, r in parse(args.village)]
+        layout = scene_of(entries, args.copies)
+        label = f"village ({len(layout.structures)} structures)"
+        row(label, layout, 0)
+        alone = [run(scene_of([e], 1), False, False).sim_time_s for e in entries]
+        village = run(layout, False, False)
+        print(
+            f"  village in parallel {hms(village.sim_time_s)} against the slowest structure "
+            f"alone {hms(max(alone))}; per structure: "
+            + ", ".join(f"{s.copy_id} {hms(s.finish_s)}" for s in village.structures)
+        )
+    if args.cube_village:
+        cube_village(args.cube_village)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
