@@ -7,12 +7,16 @@ foot could stand on, joined where one catalog action could carry a foot between 
 rise, and a swing band clear at some height the planted foot allows), and ignores heading,
 parity and the other foot. Every stance path moves each foot along such edges, so a goal the
 flood misses is unreachable in the region: a proof, returned before any expansion.
+
+The flood reads ``services.twin.stance_tables.LegalityGrid``'s tables: which (column, height)
+can hold a stripe's index cell, and a summed-area table of columns blocked for the swing, so an
+edge costs a few lookups; ``services.twin.stance_reference.reachable_reference`` is the plain
+version it is tested against.
 """
 
 from __future__ import annotations
 
 import heapq
-from collections.abc import Iterable
 from typing import Final
 
 from services.twin.locomotion import (
@@ -20,16 +24,8 @@ from services.twin.locomotion import (
     MAX_SPLIT_HALF_VOXELS,
     SWING_CLEARANCE_HALF_VOXELS,
 )
-from services.twin.world import STANCE_HEADROOM_HALF_VOXELS, Column, Foot, Region, Stance, World
-
-
-def _rect(cells: Iterable[Column]) -> list[Column]:
-    """Every column of the bounding rectangle of ``cells``."""
-    cs = list(cells)
-    i0, i1 = min(c[0] for c in cs), max(c[0] for c in cs)
-    j0, j1 = min(c[1] for c in cs), max(c[1] for c in cs)
-    return [(i, j) for i in range(i0, i1 + 1) for j in range(j0, j1 + 1)]
-
+from services.twin.stance_tables import LegalityGrid
+from services.twin.world import Column, Foot, Region, Stance, World
 
 _MAX_INDEX_TRAVEL: Final[int] = 2 + max(
     abs(a.forward_cells) + abs(a.lateral_cells) for a in ACTIONS
@@ -41,25 +37,13 @@ the action's displacement plus up to 2 cells between the stored and the seated i
 _MAX_RISE: Final[int] = max(abs(a.rise_half) for a in ACTIONS)
 """Largest rise or drop of a foot in one action, half-voxels."""
 
-_NEIGHBOURS: Final[tuple[Column, ...]] = ((1, 0), (-1, 0), (0, 1), (0, -1))
-
-
-def _foot_heights(world: World, region: Region, col: Column) -> tuple[int, ...]:
-    """Heights at which column ``col`` can be the index cell of a legal stripe: clear with
-    headroom, and supported itself or beside a neighbour that is clear and supported there."""
-    i, j = col
-    out = []
-    candidates = set(world.surfaces_half(i, j))
-    for di, dj in _NEIGHBOURS:
-        candidates.update(world.surfaces_half(i + di, j + dj))
-    for h in sorted(candidates):
-        if h > region.h_max or not world.is_clear(i, j, h, h + STANCE_HEADROOM_HALF_VOXELS):
-            continue
-        if world.is_supported(i, j, h) or any(
-            world.stripe_legal(((i, j), (i + di, j + dj)), h) for di, dj in _NEIGHBOURS
-        ):
-            out.append(h)
-    return tuple(out)
+_OFFSETS: Final[tuple[Column, ...]] = tuple(
+    (di, dj)
+    for di in range(-_MAX_INDEX_TRAVEL, _MAX_INDEX_TRAVEL + 1)
+    for dj in range(-_MAX_INDEX_TRAVEL, _MAX_INDEX_TRAVEL + 1)
+    if 0 < abs(di) + abs(dj) <= _MAX_INDEX_TRAVEL
+)
+"""The flood's edges, (di, dj) of the index cell."""
 
 
 def reachable(world: World, start: Stance, goal: Foot, region: Region) -> bool:
@@ -69,62 +53,74 @@ def reachable(world: World, start: Stance, goal: Foot, region: Region) -> bool:
     action's travel and rise allow it and the columns between them leave the swing a clear
     band at some height the planted foot allows, ignoring heading, parity and the other foot.
     Every stance path moves each foot along such edges, so False proves the goal unreachable in
-    the region. Best-first towards the goal, so a reachable goal is usually met early.
+    the region. ``start`` must stand in the region.
     """
-    targets = {(c, goal.h) for c in goal.stripe()}
-    offsets = [
-        (di, dj)
-        for di in range(-_MAX_INDEX_TRAVEL, _MAX_INDEX_TRAVEL + 1)
-        for dj in range(-_MAX_INDEX_TRAVEL, _MAX_INDEX_TRAVEL + 1)
-        if 0 < abs(di) + abs(dj) <= _MAX_INDEX_TRAVEL
+    return reachable_in(LegalityGrid(world, region), start, goal)
+
+
+def reachable_in(grid: LegalityGrid, start: Stance, goal: Foot) -> bool:
+    """``reachable`` over a search's grid (its region and world), sharing its tables.
+
+    The answer is whether a target is connected to a start node, so the order of the flood
+    does not change it; it goes best-first towards the goal, so a reachable goal is usually met
+    after a few nodes.
+    """
+    region = grid.region
+    i_min, i_max, j_min, j_max = region.i_min, region.i_max, region.j_min, region.j_max
+    index_ok = grid.index_ok()
+    sums = grid.blocked_sums(SWING_CLEARANCE_HALF_VOXELS)
+    _, n_j, n_h = grid.shape()
+    t_i, t_j = (n_j + 1) * n_h, n_h
+    top_h = region.h_max + 1
+    edges = [
+        (di, dj, di * grid.stride_i + dj * grid.stride_j,
+         (max(0, di) + 1) * t_i + (max(0, dj) + 1) * t_j, min(0, di) * t_i + (max(0, dj) + 1) * t_j,
+         (max(0, di) + 1) * t_i + min(0, dj) * t_j, min(0, di) * t_i + min(0, dj) * t_j)
+        for di, dj in _OFFSETS
+    ]  # fmt: skip
+    heights: dict[int, list[int]] = {}
+    """Per column (its flat index at h = 0): the heights its cell can be a stripe's index at."""
+    targets = {grid.flat(i, j, goal.h) for i, j in goal.stripe()}
+    seen = {grid.flat(f.i, f.j, f.h) for f in start.feet}
+    if seen & targets:
+        return True
+    frontier = [
+        (abs(f.i - goal.i) + abs(f.j - goal.j) + abs(f.h - goal.h), f.i, f.j, f.h)
+        for f in start.feet
     ]
-    heights: dict[Column, tuple[int, ...]] = {}
-    band: dict[tuple[int, int, int], bool] = {}
-
-    def clear_band(i: int, j: int, floor: int) -> bool:
-        key = (i, j, floor)
-        if key not in band:
-            band[key] = world.is_clear(i, j, floor, floor + SWING_CLEARANCE_HALF_VOXELS)
-        return band[key]
-
-    def swing_possible(a: Column, ha: int, b: Column, hb: int) -> bool:
-        # The swing box holds the rectangle between the index cells; its floor is the highest
-        # of the two soles and the planted one, which is within MAX_SPLIT of both ends.
-        cols = _rect((a, b))
-        top = max(ha, hb)
-        for floor in range(top, max(top, min(ha, hb) + MAX_SPLIT_HALF_VOXELS) + 1):
-            if all(clear_band(i, j, floor) for i, j in cols):
-                return True
-        return False
-
-    def priority(node: tuple[Column, int]) -> int:
-        (i, j), h = node
-        return abs(i - goal.i) + abs(j - goal.j) + abs(h - goal.h)
-
-    seen = {((f.i, f.j), f.h) for f in start.feet}
-    frontier = [(priority(n), n) for n in seen]
     heapq.heapify(frontier)
-    n_columns = (region.i_max - region.i_min + 1) * (region.j_max - region.j_min + 1)
-    for _ in range(n_columns * (region.h_max + 1) + 1):  # each node is popped at most once
-        if not frontier:
-            return False
-        _, node = heapq.heappop(frontier)
-        if node in targets:
-            return True
-        (i, j), h = node
-        for di, dj in offsets:
-            col = (i + di, j + dj)
-            if not (
-                region.i_min <= col[0] <= region.i_max and region.j_min <= col[1] <= region.j_max
-            ):
+    while frontier:
+        _, i, j, h = heapq.heappop(frontier)
+        here = grid.flat(i, j, 0)
+        corner = (i - grid.i0) * t_i + (j - grid.j0) * t_j - grid.h0
+        for di, dj, d_flat, c11, c01, c10, c00 in edges:
+            i2, j2 = i + di, j + dj
+            if i2 < i_min or i2 > i_max or j2 < j_min or j2 > j_max:
                 continue
-            if col not in heights:
-                heights[col] = _foot_heights(world, region, col)
-            for h2 in heights[col]:
-                nxt = (col, h2)
-                if abs(h2 - h) > _MAX_RISE or nxt in seen:
+            col = here + d_flat
+            hs = heights.get(col)
+            if hs is None:
+                hs = heights[col] = []
+                k = index_ok.find(1, col, col + top_h)
+                while k >= 0:
+                    hs.append(k - col)
+                    k = index_ok.find(1, k + 1, col + top_h)
+            for h2 in hs:
+                node = col + h2
+                if h2 - h > _MAX_RISE or h - h2 > _MAX_RISE or node in seen:
                     continue
-                if swing_possible((i, j), h, col, h2):
-                    seen.add(nxt)
-                    heapq.heappush(frontier, (priority(nxt), nxt))
+                # The swing box holds the rectangle between the index cells; its floor is the
+                # highest of the two soles and the planted one, within MAX_SPLIT of both ends.
+                top = max(h, h2)
+                for floor in range(top, max(top, min(h, h2) + MAX_SPLIT_HALF_VOXELS) + 1):
+                    at = corner + floor
+                    if sums[at + c11] - sums[at + c01] - sums[at + c10] + sums[at + c00] == 0:
+                        break
+                else:
+                    continue
+                if node in targets:
+                    return True
+                seen.add(node)
+                priority = abs(i2 - goal.i) + abs(j2 - goal.j) + abs(h2 - goal.h)
+                heapq.heappush(frontier, (priority, i2, j2, h2))
     return False

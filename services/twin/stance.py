@@ -38,7 +38,6 @@ from dataclasses import dataclass
 from typing import Final, Literal
 
 from services.twin.locomotion import (
-    ACTIONS,
     MAX_FOOT_SPAN_CELLS,
     MAX_SPLIT_HALF_VOXELS,
     SWING_CLEARANCE_HALF_VOXELS,
@@ -46,12 +45,13 @@ from services.twin.locomotion import (
     TURN_COST,
     Action,
     landing_foot,
-    seat_index,
     stance_after,
 )
-from services.twin.reachability import reachable
+from services.twin.reachability import reachable_in
+from services.twin.stance_tables import SPELLING_START, LegalityGrid, stripe_bounds
 from services.twin.world import (
     LEFT,
+    N_HEADINGS,
     STANCE_HEADROOM_HALF_VOXELS,
     Foot,
     Region,
@@ -160,17 +160,6 @@ def search_region(world: World, feet: Iterable[Foot], margin_cells: int) -> Regi
     )
 
 
-def _bounds(feet: Iterable[Foot]) -> tuple[int, int, int, int]:
-    """(i0, i1, j0, j1): the rectangle of columns the feet's stripes span."""
-    i_s: list[int] = []
-    j_s: list[int] = []
-    for f in feet:
-        lx, ly = LEFT[f.yaw % 4]
-        i_s += (f.i, f.i + lx)
-        j_s += (f.j, f.j + ly)
-    return min(i_s), max(i_s), min(j_s), max(j_s)
-
-
 def legal_stance(world: World, stance: Stance, region: Region | None = None) -> bool:
     """Both stripes legal and in the region, no shared column, within reach and split."""
     a, b = stance.feet
@@ -214,12 +203,12 @@ def successor(
     # column below that floor is within its stripe's headroom (splits and rises are at most a
     # headroom), which the stance rule has already cleared.
     floor = max(start.h, landed.h, planted.h)
-    i0, i1, j0, j1 = _bounds((start, landed))
+    i0, i1, j0, j1 = stripe_bounds((start, landed))
     if not world.box_clear(i0, i1, j0, j1, floor, floor + SWING_CLEARANCE_HALF_VOXELS):
         return None
     if carried is not None:
         # The block rides over the body before and after; it sweeps the box spanning both.
-        i0, i1, j0, j1 = _bounds((start, planted, landed))
+        i0, i1, j0, j1 = stripe_bounds((start, planted, landed))
         lo = max(start.h, planted.h) + carried.lift_half
         hi = max(landed.h, planted.h) + carried.lift_half
         if not world.box_clear(i0, i1, j0, j1, min(lo, hi), max(lo, hi) + carried.height_half):
@@ -249,40 +238,152 @@ def at_goal(stance: Stance, goal: Goal) -> bool:
     return any(f.key == goal.foot.key for f in stance.feet)
 
 
-def _moves(
-    world: World,
-    stance: Stance,
-    by_split: dict[int, list[Action]],
-    carried: CarriedBlock | None,
-    region: Region,
-    memo: dict[object, list[tuple[Action, Foot]]],
-) -> list[tuple[Action, Stance]]:
-    """Legal successors of a stance. Legality depends only on the geometry (which foot moves,
-    the stripes, the heading), so the two grippers' versions of one geometry share the work."""
-    moving, planted = stance.feet[stance.moving], stance.feet[1 - stance.moving]
-    geometry = (moving.key, planted.key, stance.heading % 4)
-    landings = memo.get(geometry)
-    if landings is None:
-        landings = []
-        seat = seat_index(moving, stance.heading % 4, planted)
-        for action in by_split.get(moving.h - planted.h, ()):
-            if action.family == "switchLeg":
-                continue
-            nxt = successor(world, stance, action, carried, region, seat)
-            if nxt is not None:
-                landings.append((action, nxt.feet[stance.moving]))
-        memo[geometry] = landings
-    out = [(a, stance_after(stance, a, landed)) for a, landed in landings]
-    out.append((SWITCH_LEG, Stance(stance.feet, stance.heading, 1 - stance.moving)))
-    return out
-
-
 def node_budget(carried: CarriedBlock | None, settings: PlanSettings) -> int:
     """Expansions one search may spend: the settings' own, else §4.4's 30,000 or, carrying,
     50,000."""
     if settings.node_budget is not None:
         return settings.node_budget
     return ASTAR_NODE_BUDGET_CARRYING if carried is not None else ASTAR_NODE_BUDGET
+
+
+Landing = tuple[Action, float, int, int, int, int, float]
+"""A legal move of one geometry: (action, cost, landed E code, its K code, new heading, new
+parity, the landed foot's heuristic term) (codes: ``services.twin.stance_tables``)."""
+
+
+def _landings(
+    grid: LegalityGrid, k_moving: int, k_planted: int, heading: int, goal: Foot
+) -> tuple[list[Landing], float]:
+    """The legal moves of a geometry (moving and planted stripes, heading), as ``successor``
+    would find them in ``ACTIONS`` order, and the planted foot's heuristic term.
+
+    Each candidate of ``stance_tables.relative_moves`` is legal when its landing, swing and (when
+    carrying) sweep entries in the grid's tables are; the heuristic terms are ``heuristic``'s,
+    computed with the same arithmetic so the search's f values are the reference's to the bit.
+    """
+    pi, pj, ph, p_yaw = grid.decode(k_planted)
+    (gx, gy), gh = goal.centre2(), goal.h
+    lx, ly = LEFT[p_yaw]
+    h_planted = 0.25 * (abs(2 * pi + lx - gx) + abs(2 * pj + ly - gy)) + 0.25 * abs(ph - gh)
+    pf = k_planted >> 1
+    base = 8 * pf
+    out: list[Landing] = []
+    for action, d_foot, foot_ok, d_swing, swing_ok, d_sweep, sweep_ok, d_e, new_heading, cx, cy, \
+            lh in grid.candidates(heading, (pi, pj, ph, p_yaw), grid.decode(k_moving)):  # fmt: skip
+        if (
+            foot_ok[pf + d_foot]
+            and swing_ok[pf + d_swing]
+            and (sweep_ok is None or sweep_ok[pf + d_sweep])
+        ):
+            e = base + d_e
+            h_landed = 0.25 * (abs(2 * pi + cx - gx) + abs(2 * pj + cy - gy)) + 0.25 * abs(
+                ph + lh - gh
+            )
+            out.append((action, action.cost, e, e >> 2, new_heading, int(action.flips_parity),
+                        h_landed))  # fmt: skip
+    return out, h_planted
+
+
+def _search(
+    grid: LegalityGrid, start: Stance, goal: Goal, weight: float, budget: int
+) -> tuple[PlanStatus, str, int, tuple[Step, ...], float]:
+    """§4.4's weighted A* from a legal start to a goal in the region, over integer codes.
+
+    A state is both feet's E codes (``stance_tables``), the heading as written and the parity;
+    its key packs the two K codes, the heading mod 4 and the parity into one int. The loop is the
+    reference's (``stance_reference.plan_reference``) step for step: the same heap entries in
+    the same order (ties by push count), the same closed set, best-g test and budget; legal
+    moves come from ``_landings``, cached per geometry for the search.
+    Returns (status, reason, expanded, path, cost).
+    """
+    n_k = 2 * grid.size
+    k_goal = grid.key_code(goal.foot)
+    goal_heading = None if goal.heading is None else goal.heading % N_HEADINGS
+    goal_moving = goal.moving
+    wrong_facing = WRONG_FACING_COST
+    switch_cost = SWITCH_LEG.cost
+    k0, k1 = grid.key_code(start.feet[0]), grid.key_code(start.feet[1])
+    key = ((k0 * n_k + k1) * N_HEADINGS + start.heading % N_HEADINGS) * 2 + start.moving
+    h = heuristic(start, goal)
+    tie = itertools.count()
+    frontier = [
+        (weight * h, next(tie), 0.0, key, 4 * k0 + SPELLING_START, 4 * k1 + SPELLING_START + 1,
+         start.heading, start.moving, h)
+    ]  # fmt: skip
+    best_g = {key: 0.0}
+    parent: dict[int, tuple[int, Action, int, int, int, int] | None] = {key: None}
+    closed: set[int] = set()
+    memo: dict[int, tuple[list[Landing], float]] = {}
+    expanded = 0
+    inf = float("inf")
+    push, pop = heapq.heappush, heapq.heappop
+    while frontier and expanded < budget:
+        _, _, g, key, e0, e1, heading, moving, h = pop(frontier)
+        if key in closed:
+            continue
+        closed.add(key)
+        heading4 = heading % N_HEADINGS
+        k0, k1 = e0 >> 2, e1 >> 2
+        if (
+            (goal_heading is None or heading4 == goal_heading)
+            and (goal_moving is None or moving == goal_moving)
+            and k_goal in (k0, k1)
+        ):
+            steps: list[Step] = []
+            link = parent[key]
+            while link is not None:
+                prev, action, a, b, hd, mv = link
+                feet = (grid.foot(a, start), grid.foot(b, start))
+                steps.append(Step(action, Stance(feet, hd, mv)))
+                link = parent[prev]
+            path = tuple(reversed(steps))
+            return "found", f"{len(path)} moves", expanded, path, g
+        expanded += 1
+        k_moving, k_planted, e_planted = (k1, k0, e0) if moving else (k0, k1, e1)
+        geometry = (k_moving * n_k + k_planted) * N_HEADINGS + heading4
+        known = memo.get(geometry)
+        if known is None:
+            known = memo[geometry] = _landings(grid, k_moving, k_planted, heading4, goal.foot)
+        landings, h_planted = known
+        for action, cost, e_landed, k_landed, new_heading, flips, h_landed in landings:
+            g2 = g + cost
+            mv2 = 1 - moving if flips else moving
+            if moving:
+                a, b, key2 = e_planted, e_landed, (k_planted * n_k + k_landed) * N_HEADINGS
+            else:
+                a, b, key2 = e_landed, e_planted, (k_landed * n_k + k_planted) * N_HEADINGS
+            key2 = (key2 + new_heading) * 2 + mv2
+            if key2 in closed or g2 >= best_g.get(key2, inf):
+                continue
+            best_g[key2] = g2
+            parent[key2] = (key, action, a, b, new_heading, mv2)
+            h2 = min(h_landed, h_planted)
+            if goal_heading is not None and new_heading != goal_heading:
+                h2 += wrong_facing
+            push(frontier, (g2 + weight * h2, next(tie), g2, key2, a, b, new_heading, mv2, h2))
+        g2 = g + switch_cost  # switchLeg: the same feet and heading, so the same h
+        key2 = key ^ 1
+        if key2 not in closed and g2 < best_g.get(key2, inf):
+            best_g[key2] = g2
+            parent[key2] = (key, SWITCH_LEG, e0, e1, heading, 1 - moving)
+            push(frontier, (g2 + weight * h, next(tie), g2, key2, e0, e1, heading, 1 - moving, h))
+    while frontier and frontier[0][3] in closed:  # stale duplicates are not open stances
+        pop(frontier)
+    if frontier:
+        return (
+            "budget_spent",
+            f"{budget} nodes expanded without reaching the goal",
+            expanded,
+            (),
+            0.0,
+        )
+    return (
+        "exhausted",
+        "every stance in the region was searched; none is the goal",
+        expanded,
+        (),
+        0.0,
+    )
 
 
 def plan(
@@ -310,52 +411,12 @@ def plan(
         return answer("unreachable", "the goal stripe lies outside the search region")
     if not world.stripe_legal(goal.foot.stripe(), goal.foot.h):
         return answer("unreachable", "the goal stripe is occupied, unsupported or lacks headroom")
-    if settings.precheck and not reachable(world, start, goal.foot, region):
-        return answer("unreachable", "no foot can reach the goal stripe (pre-check)")
-
-    by_split: dict[int, list[Action]] = {}
-    for a in ACTIONS:
-        for split in range(-MAX_SPLIT_HALF_VOXELS, MAX_SPLIT_HALF_VOXELS + 1):
-            if a.entry_split_half is None or a.entry_split_half == split:
-                by_split.setdefault(split, []).append(a)
-    moves_memo: dict[object, list[tuple[Action, Foot]]] = {}
-    tie = itertools.count()
-    best_g = {start.key: 0.0}
-    parent: dict[object, tuple[object, Action, Stance] | None] = {start.key: None}
-    frontier = [(settings.weight * heuristic(start, goal), next(tie), 0.0, start)]
-    closed: set[object] = set()
-    expanded = 0
-    while frontier and expanded < budget:
-        _, _, g, stance = heapq.heappop(frontier)
-        key = stance.key
-        if key in closed:
-            continue
-        closed.add(key)
-        if at_goal(stance, goal):
-            steps: list[Step] = []
-            link = parent[key]
-            while link is not None:
-                prev, action, reached = link
-                steps.append(Step(action, reached))
-                link = parent[prev]
-            path = tuple(reversed(steps))
-            return answer("found", f"{len(path)} moves", expanded, path, g)
-        expanded += 1
-        for action, nxt in _moves(world, stance, by_split, carried, region, moves_memo):
-            g2 = g + action.cost
-            k2 = nxt.key
-            if k2 in closed or g2 >= best_g.get(k2, float("inf")):
-                continue
-            best_g[k2] = g2
-            parent[k2] = (key, action, nxt)
-            f2 = g2 + settings.weight * heuristic(nxt, goal)
-            heapq.heappush(frontier, (f2, next(tie), g2, nxt))
-    while frontier and frontier[0][3].key in closed:  # stale duplicates are not open stances
-        heapq.heappop(frontier)
-    if frontier:
-        return answer(
-            "budget_spent", f"{budget} nodes expanded without reaching the goal", expanded
-        )
-    return answer(
-        "exhausted", "every stance in the region was searched; none is the goal", expanded
+    grid = LegalityGrid(
+        world,
+        region,
+        None if carried is None else carried.lift_half,
+        0 if carried is None else carried.height_half,
     )
+    if settings.precheck and not reachable_in(grid, start, goal.foot):
+        return answer("unreachable", "no foot can reach the goal stripe (pre-check)")
+    return answer(*_search(grid, start, goal, settings.weight, budget))

@@ -26,9 +26,14 @@ Pure module: no zenoh, no I/O.
 
 from __future__ import annotations
 
+import functools
+import itertools
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Final
+
+import numpy as np
+from numpy.typing import NDArray
 
 from proto.twin import LEFT_OF_HEADING
 
@@ -244,6 +249,23 @@ class World:
             )
             self._memo[key] = known
         return known
+
+    def occupancy(self, i0: int, j0: int, n_i: int, n_j: int, n_slabs: int) -> NDArray[np.bool_]:
+        """Dense occupancy of columns i0 .. i0 + n_i - 1 by j0 .. j0 + n_j - 1, slabs 0 ..
+        n_slabs - 1: (n_i, n_j, n_slabs) bool, True where filled (for whole-region tables)."""
+        out = np.zeros((n_i, n_j, n_slabs), bool)
+        slabs = self._slab_array
+        if len(slabs):
+            i, j, s = slabs[:, 0] - i0, slabs[:, 1] - j0, slabs[:, 2]
+            keep = (i >= 0) & (i < n_i) & (j >= 0) & (j < n_j) & (s < n_slabs)
+            out[i[keep], j[keep], s[keep]] = True
+        return out
+
+    @functools.cached_property
+    def _slab_array(self) -> NDArray[np.int64]:
+        """``slabs`` as an (n, 3) int64 array of (i, j, s), built on first use."""
+        flat = itertools.chain.from_iterable(self.slabs)
+        return np.fromiter(flat, np.int64, 3 * len(self.slabs)).reshape(-1, 3)
 
     def occupied_columns(self) -> frozenset[Column]:
         """The columns holding any slab."""
