@@ -15,8 +15,10 @@ Each stage is a client of the bus and adds one section to ``report.html``:
 5. target evolution (§3.4): a one-course cantilever and a portal with a short leg detected,
    probed, grown and built by the ``evolve`` job, coverage graded on the original;
 6. the twin (Chapter 4): the locomotion catalog, its compiled clip library and validation, and
-   a stance path up a staircase planned in one search, and the build job on a 4³ cube.
-7. the hardware link (§5.3.2, §5.3.3): the emulated robot linked to the bridge, the planned
+   a stance path up a staircase planned in one search, and the build job on a 4³ cube;
+7. the fleet (§5.1): a village of the planned cantilever, copied and turned, each copy built
+   by its own two robots on one clock, and the same village one robot at a time;
+8. the hardware link (§5.3.2, §5.3.3): the emulated robot linked to the bridge, the planned
    cantilever built by the twin and every move relayed as a macro over a real WebSocket,
    through a pause and a resume.
 
@@ -44,6 +46,7 @@ from prometheus_client.parser import text_string_to_metric_families
 from tqdm import tqdm
 
 from deploy.cli_evolver import evolve_summary, save_evolve_picture
+from deploy.cli_fleet import save_fleet_picture
 from deploy.cli_planner import plan_summary, save_plan_picture
 from deploy.cli_stability import analyse_structure, unstable_voxels, verdict_cells
 from deploy.cli_twin import save_build_picture, save_path_picture
@@ -64,6 +67,8 @@ from proto.bridge import (
 )
 from proto.client import Client, connect
 from proto.evolver import EVOLVE, SUPPORTS, EvolveRequest, SupportsRequest
+from proto.fleet import BUILD as FLEET_BUILD
+from proto.fleet import FleetBuildRequest, Pose, SceneStructure, VillageScene
 from proto.lattice import SNAP_FIT_FRESH_N
 from proto.messages import Empty
 from proto.planner import PATTERN, PLAN, PatternRequest, PlanRequest
@@ -436,7 +441,70 @@ def twin_stage(client: Client, out: Path) -> dict[str, Any]:
     }
 
 
-# -- stage 7: the hardware link ----------------------------------------------------------------
+# -- stage 7: the fleet ----------------------------------------------------------------------
+
+FLEET_COPIES: Final[int] = 2
+"""Copies of the planned cantilever in the demo's village, side by side."""
+
+FLEET_ROBOTS: Final[int] = 2
+"""Robots per copy."""
+
+
+def fleet_stage(client: Client, out: Path) -> dict[str, Any]:
+    """A village of the planned cantilever, copied and turned, each copy built by its own two
+    robots, all on one clock; and the same village with one robot at a time per structure."""
+    voxels = client.call(VOXELISE, VoxeliseRequest(structure=PLAN_STRUCTURES[0]))
+    plan = client.run_job(  # the sequences stage's plan, answered from the store
+        PLAN,
+        PlanRequest(target=voxels.grid, name=PLAN_STRUCTURES[0], strategy="search"),
+        timeout_s=PLAN_JOB_TIMEOUT_S,
+    )
+    width = int(np.asarray(voxels.grid.cells)[:, 0].max()) + 1
+    entry = SceneStructure(
+        id="cantilever",
+        name=PLAN_STRUCTURES[0],
+        blocks=list(plan.structure.blocks),
+        robots=FLEET_ROBOTS,
+        poses=[
+            Pose(offset_cells=(k * (width + 8), 0), yaw_quarter_turns=2 * k)
+            for k in range(FLEET_COPIES)
+        ],
+    )
+    scene = VillageScene(name="demo-village", structures=[entry])
+    parallel = client.run_job(FLEET_BUILD, FleetBuildRequest(scene=scene), PLAN_JOB_TIMEOUT_S)
+    sequential = client.run_job(
+        FLEET_BUILD, FleetBuildRequest(scene=scene, sequential=True, play=False),
+        PLAN_JOB_TIMEOUT_S,
+    )  # fmt: skip
+    picture = save_fleet_picture(parallel, out / "fleet-village.png")
+    return {
+        "fleet": {
+            "structure": PLAN_STRUCTURES[0],
+            "copies": [
+                {
+                    "copy": s.copy_id,
+                    "placed": s.placed,
+                    "planned": s.placements_planned,
+                    "plates": s.supports,
+                    "moves": s.moves,
+                    "finish_min": s.finish_s / 60.0,
+                    "failed": len(s.failed),
+                }
+                for s in parallel.structures
+            ],
+            "robots": len(parallel.robots),
+            "parallel_min": parallel.sim_time_s / 60.0,
+            "sequential_min": sequential.sim_time_s / 60.0,
+            "conflicts": parallel.conflicts,
+            "cycles": parallel.cycles_planned,
+            "wall_s": parallel.wall_s,
+            "events": len(parallel.events),
+            "picture": picture.name,
+        }
+    }
+
+
+# -- stage 8: the hardware link ----------------------------------------------------------------
 
 BRIDGE_ROBOT: Final[str] = "milabot-1"
 BRIDGE_TIME_SCALE: Final[float] = 0.0015
@@ -560,7 +628,7 @@ def run_demo(out: Path, progress: bool = True) -> dict[str, Any]:
         log_dir=out / "logs",
         data_dir=data,
     )
-    bar = tqdm(total=9, desc="demo", unit="stage", file=sys.stderr, disable=not progress)
+    bar = tqdm(total=10, desc="demo", unit="stage", file=sys.stderr, disable=not progress)
     t_start = time.perf_counter()
     bar.set_postfix_str("starting the site")
     summary: dict[str, Any] = {"site": site.name, "report": str(out / "report.html")}
@@ -585,11 +653,16 @@ def run_demo(out: Path, progress: bool = True) -> dict[str, Any]:
             bar.set_postfix_str("twin")
             summary.update(twin_stage(client, out))
             bar.update(1)
+            bar.set_postfix_str("fleet")
+            summary.update(fleet_stage(client, out))
+            bar.update(1)
             bar.set_postfix_str("bridge")
             summary.update(bridge_stage(client, out))
             bar.update(1)
             requests = 0.0
-            for service in ("voxeliser", "stability", "planner", "evolver", "twin", "bridge"):
+            for service in (
+                "voxeliser", "stability", "planner", "evolver", "twin", "fleet", "bridge"
+            ):  # fmt: skip
                 about = client.call(info(service), Empty())
                 requests += _scrape_requests(about.metrics_port) if about.metrics_port else 0.0
             summary["requests_counted"] = requests
@@ -735,6 +808,15 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
         for r in summary["plans"]
     )
     t = summary["twin"]
+    f = summary["fleet"]
+    fleet_table = _table(
+        ["copy", "placed", "climb plates", "moves", "done at (sim min)", "failed"],
+        [
+            [c["copy"], f"{c['placed']} of {c['planned']}", c["plates"], c["moves"],
+             f"{c['finish_min']:.0f}", c["failed"]]
+            for c in f["copies"]
+        ],
+    )  # fmt: skip
     evolutions = _table(
         [
             "structure",
@@ -825,6 +907,17 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
         f"{t['cube_plan_s']:.1f} s; {t['cube_events']} robot states played on the robots' "
         "event key. The thesis's 4³ cube: 18 placements, 2 min 22 s (its clock does not "
         "charge 9 s for every walking move).</p><img src='twin-build.png' width='960'>"
+        f"<h2>The fleet (§5.1): a village of {len(f['copies'])} cantilevers, "
+        f"{f['robots']} robots, one clock</h2>"
+        "<p>The fleet's <code>build</code> job lays the scene out (each copy moved and turned "
+        "on the lattice, robots named <code>structure:robot</code>), gives every block to the "
+        "robot of the nearest stock stripe, releases the courses tier by tier, and has the "
+        "twin plan each robot's cycle; touching blocks keep the certified order and no two "
+        f"robots stand in one column at once ({f['conflicts']} cycles deferred). In parallel "
+        f"the village takes {f['parallel_min']:.0f} simulated min, one robot at a time per "
+        f"structure {f['sequential_min']:.0f} min; {f['cycles']} cycles planned in "
+        f"{f['wall_s']:.1f} s.</p>{fleet_table}"
+        "<img src='fleet-village.png' width='960'>"
         "<h2>The hardware link (§5.3.2, §5.3.3): the cantilever through the bridge</h2>"
         f"<p>{_bridge_text(summary['bridge'])}</p>"
     )
@@ -898,6 +991,13 @@ def summary_text(summary: dict[str, Any]) -> str:
         f"{t['runs']} runs, worst {t['worst_error_mm']:.4f} mm; staircase path {t['path_status']}, "
         f"{t['path_moves']} moves, {t['path_expanded']} nodes; {t['cube']}^3 cube "
         f"{t['cube_placed']} of {t['cube_blocks']} placed, {t['cube_moves']} moves"
+    )
+    f = summary["fleet"]
+    lines.append(
+        f"fleet: {len(f['copies'])} copies of {f['structure']} by {f['robots']} robots, "
+        + ", ".join(f"{c['copy']} {c['placed']} of {c['planned']}" for c in f["copies"])
+        + f"; {f['parallel_min']:.0f} min in parallel, {f['sequential_min']:.0f} min one at a "
+        f"time, {f['conflicts']} deferred"
     )
     b = summary["bridge"]
     lines.append(

@@ -7,8 +7,10 @@ stripe on each face and so on, the stripes of one face spread evenly along it. A
 
 **Partition.** Every block goes to the robot of the nearest stripe: the plan distance, in
 cells, from the block's footprint centre to the stripe's pad centre (ties to the lower robot
-index). No rule is authored per structure: move a robot to another face and the partition
-re-evaluates (§5.1.2).
+index), among the stripes whose pad can rise to the block's course (a pad is raised by climb
+plates dropped from the structure beside it, so a face with nothing built near it keeps its
+robot on the ground). No rule is authored per structure: move a robot to another face and the
+partition re-evaluates (§5.1.2).
 
 **Gated waves.** Blocks are grouped into tiers by their lowest course; tier k is released only
 once tier k - 1 is complete (Fig. 5.3c), so no robot builds itself into a dead end above work
@@ -36,6 +38,12 @@ FACE_ORDER: Final[tuple[Face, ...]] = ("-x", "+x", "-y", "+y")
 
 PAD_CELLS: Final[int] = 2
 """A stock pad is 2x2 cells, two deep from the face (Fig. 5.3d)."""
+
+CLIMB_REACH_CELLS: Final[int] = 2
+"""How far from its pad (plan cells) the structure a robot stands on to drop a climb plate
+may be: the pad's own width (the gestures reach a 2x2 seat from a stripe beside it)."""
+
+Column = tuple[int, int]
 
 
 @dataclass(frozen=True)
@@ -98,12 +106,39 @@ def block_centre(b: BlockPlacement) -> tuple[float, float]:
     return float(cells[:, 0].mean()) + 0.5, float(cells[:, 1].mean()) + 0.5
 
 
+def climb_limits(blocks: Sequence[BlockPlacement], stripes: Sequence[Stripe]) -> dict[int, int]:
+    """For each stripe's robot, the highest course its pad can rise to: a climb plate at
+    course c is dropped by the robot standing on the structure beside the pad at course c or
+    c + 1, so the pad rises past c only where the structure has a cell of course c or c + 1
+    within ``CLIMB_REACH_CELLS`` of the pad."""
+    courses: dict[Column, set[int]] = {}
+    for b in blocks:
+        for i, j, k in placement_cells(b.block, b.yaw_quarter_turns, b.anchor).tolist():
+            courses.setdefault((i, j), set()).add(k)
+    out: dict[int, int] = {}
+    r = CLIMB_REACH_CELLS
+    for s in stripes:
+        near: set[int] = set()
+        for i in range(s.pad_i - r, s.pad_i + PAD_CELLS + r):
+            for j in range(s.pad_j - r, s.pad_j + PAD_CELLS + r):
+                near |= courses.get((i, j), set())
+        k = 0
+        while k in near or k + 1 in near:
+            k += 1
+        out[s.robot] = k
+    return out
+
+
 def partition(blocks: Sequence[BlockPlacement], stripes: Sequence[Stripe]) -> list[int]:
-    """For each block, the robot of the nearest stripe (module docstring)."""
+    """For each block, the robot of the nearest stripe whose pad can rise to the block's top
+    course (``climb_limits``; the nearest of all where none can), ties to the lower index."""
+    limits = climb_limits(blocks, stripes)
     out: list[int] = []
     for b in blocks:
         ci, cj = block_centre(b)
-        best = min(stripes, key=lambda s: (abs(s.centre[0] - ci) + abs(s.centre[1] - cj), s.robot))
+        k_top = int(placement_cells(b.block, b.yaw_quarter_turns, b.anchor)[:, 2].max())
+        able = [s for s in stripes if limits[s.robot] >= k_top] or list(stripes)
+        best = min(able, key=lambda s: (abs(s.centre[0] - ci) + abs(s.centre[1] - cj), s.robot))
         out.append(best.robot)
     return out
 

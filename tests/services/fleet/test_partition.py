@@ -7,6 +7,7 @@ import pytest
 from proto.messages import BlockPlacement
 from services.fleet.partition import (
     PAD_CELLS,
+    climb_limits,
     footprint,
     gated_waves,
     partition,
@@ -86,3 +87,18 @@ def test_waves_release_course_by_course_and_keep_each_robots_order(robots: int) 
             assert all(owners[i] == robot for i in queue)
     with pytest.raises(ValueError):
         gated_waves(BENCH, owners[:-1])
+
+
+def test_a_block_goes_to_a_robot_whose_column_can_climb_to_it() -> None:
+    """A cantilever: a column at -x and an arm over empty ground toward +x. The arm is nearer
+    the +x stripe, but nothing is built beside that pad to drop climb plates from, so its pad
+    stays on the ground and the arm goes to the -x robot, whose column rises with the column."""
+    column = [BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(0, 0, k)) for k in range(4)]
+    arm = BlockPlacement(block="2x4", yaw_quarter_turns=1, anchor=(2, 0, 3))
+    blocks = [*column, arm]
+    stripes = stock_stripes(blocks, 2, faces=("-x", "+x"))
+    assert climb_limits(blocks, stripes) == {0: 4, 1: 0}
+    owners = partition(blocks, stripes)
+    assert owners == [0, 0, 0, 0, 0]
+    ground = BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(4, 0, 0))
+    assert partition([*blocks, ground], stripes)[-1] == 1  # on the ground: the nearest robot
