@@ -23,6 +23,14 @@ A foot that a turn left lying along the heading re-seats across it on its next m
 (``services.twin.locomotion.seat_index``), so every move depends on the stripes alone and the
 two grippers' versions of one geometry share their legality checks.
 
+``successor`` states the rule for one move; the search does not call it. Its geometric half is
+the same for every stance with the same feet relative to the planted one, and its world half is
+the same for a whole search, so ``plan`` expands through ``services.twin.stance_tables``: each
+move's geometry worked out once (with the catalog's own functions), the world's answers as byte
+tables over the search region, and the states as integer codes. The loop is otherwise the plain
+one kept in ``services.twin.stance_reference``, and a test holds every answer (status, path,
+cost, expansions) to it.
+
 Before searching, ``services.twin.reachability.reachable`` floods foot positions ignoring
 heading, parity and the other foot: a sound over-approximation, so a goal it cannot reach is
 unreachable outright. Results are answers (``PlanResult.status``), never exceptions.
@@ -246,9 +254,9 @@ def node_budget(carried: CarriedBlock | None, settings: PlanSettings) -> int:
     return ASTAR_NODE_BUDGET_CARRYING if carried is not None else ASTAR_NODE_BUDGET
 
 
-Landing = tuple[Action, float, int, int, int, int, float]
+Landing = tuple[Action, float, int, int, int, bool, float]
 """A legal move of one geometry: (action, cost, landed E code, its K code, new heading, new
-parity, the landed foot's heuristic term) (codes: ``services.twin.stance_tables``)."""
+parity flips, the landed foot's heuristic term) (codes: ``services.twin.stance_tables``)."""
 
 
 def _landings(
@@ -268,19 +276,18 @@ def _landings(
     pf = k_planted >> 1
     base = 8 * pf
     out: list[Landing] = []
-    for action, d_foot, foot_ok, d_swing, swing_ok, d_sweep, sweep_ok, d_e, new_heading, cx, cy, \
-            lh in grid.candidates(heading, (pi, pj, ph, p_yaw), grid.decode(k_moving)):  # fmt: skip
-        if (
+    candidates = grid.candidates(heading, (pi, pj, ph, p_yaw), grid.decode(k_moving))
+    for d_foot, foot_ok, d_swing, swing_ok, d_sweep, sweep_ok, move in candidates:
+        if not (
             foot_ok[pf + d_foot]
             and swing_ok[pf + d_swing]
             and (sweep_ok is None or sweep_ok[pf + d_sweep])
         ):
-            e = base + d_e
-            h_landed = 0.25 * (abs(2 * pi + cx - gx) + abs(2 * pj + cy - gy)) + 0.25 * abs(
-                ph + lh - gh
-            )
-            out.append((action, action.cost, e, e >> 2, new_heading, int(action.flips_parity),
-                        h_landed))  # fmt: skip
+            continue
+        action, d_e, new_heading, cx, cy, lh = move
+        e = base + d_e
+        h_landed = 0.25 * (abs(2 * pi + cx - gx) + abs(2 * pj + cy - gy)) + 0.25 * abs(ph + lh - gh)
+        out.append((action, action.cost, e, e >> 2, new_heading, action.flips_parity, h_landed))
     return out, h_planted
 
 

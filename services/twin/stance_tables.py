@@ -141,11 +141,16 @@ def relative_moves(
     return tuple(out)
 
 
-Candidate = tuple[Action, int, bytes, int, bytes, int, bytes | None, int, int, int, int, int]
-"""A ``RelativeMove`` placed in one search's grid: (action, landing offset, foot_ok table, swing
-offset, swing table, sweep offset, sweep table or None, landed E offset, new heading, landed
-centre2 x and y, landed height), offsets relative to the planted foot's flat index (E: to 8 times
-it), the landed E code ``8 flat + offset``."""
+Placed = tuple[Action, int, int, int, int, int]
+"""A candidate's landing in one search's grid: (action, landed E offset, new heading, landed
+centre2 x and y, landed height), all relative to the planted foot's key; the landed E code is
+``8 * flat + offset`` for the planted key's flat index."""
+
+Candidate = tuple[int, bytes, int, bytes, int, bytes | None, Placed]
+"""A ``RelativeMove`` placed in one search's grid: (landing offset, ``foot_ok`` table, swing
+offset, ``box_clear`` table, sweep offset, ``box_clear`` table or None when not carrying, the
+landing). Offsets are to the planted key's flat index; the move is legal where every table
+holds a nonzero byte at its offset."""
 
 
 @dataclass
@@ -330,8 +335,9 @@ class LegalityGrid:
             table = self._tables[key] = box.tobytes()
         return table
 
-    def candidates(self, heading: int, planted: tuple[int, int, int, int],
-                   moving: tuple[int, int, int, int]) -> list[Candidate]:  # fmt: skip
+    def candidates(
+        self, heading: int, planted: tuple[int, int, int, int], moving: tuple[int, int, int, int]
+    ) -> list[Candidate]:
         """``relative_moves`` for the planted and moving feet's keys, placed in this grid."""
         pi, pj, ph, p_yaw = planted
         mi, mj, mh, m_yaw = moving
@@ -352,14 +358,18 @@ class LegalityGrid:
                 sweep = self.box_clear(cn_i, cn_j, max(lo, hi) + self.height_half - min(lo, hi))
                 d_sweep = self._offset(ci, cj, min(lo, hi))
             spelling = 0 if lyaw < 2 else 1
+            landing = (
+                m.action,
+                4 * (2 * self._offset(ki, kj, lh) + kyaw) + spelling,
+                lyaw,
+                *m.landed_centre2,
+                lh,
+            )
             swing = self.box_clear(sn_i, sn_j, SWING_CLEARANCE_HALF_VOXELS)
             out.append((
-                m.action,
                 self._offset(li, lj, lh), self.foot_ok(lyaw),
                 self._offset(si, sj, floor), swing,
-                d_sweep, sweep,
-                4 * (2 * self._offset(ki, kj, lh) + kyaw) + spelling,
-                lyaw, *m.landed_centre2, lh,
+                d_sweep, sweep, landing,
             ))  # fmt: skip
         self._candidates[key] = out
         return out

@@ -6,7 +6,8 @@ search over ``Stance`` objects and ``successor``, and the plain flood. On random
 blocks, overhangs and half blocks, random start stances (legal or not, some spelt with yaws and
 headings outside 0..3) and random goals, carrying and not, with and without the pre-check, with
 small node budgets and explicit regions, both must give the same answer: status, reason, path
-(actions and stances, spelt alike), cost and expansions.
+(actions and stances, spelt alike), cost and expansions. Beneath them, every byte of the grid's
+tables is the ``World`` query it replaces.
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ from services.twin.stance import (
     plan,
     search_region,
 )
-from services.twin.stance_reference import plan_reference, reachable_reference
+from services.twin.stance_reference import _foot_heights, plan_reference, reachable_reference
+from services.twin.stance_tables import LegalityGrid
 from services.twin.world import LEFT, Foot, Region, Stance, World
 
 N_SEARCHES = 300
@@ -153,3 +155,29 @@ def test_fast_precheck_equals_the_reference_flood() -> None:
         assert fast == reachable_reference(world, start, goal, region), (start, goal)
         answers.add(fast)
     assert answers == {True, False}
+
+
+def test_grid_tables_answer_as_the_world_does() -> None:
+    """Each byte of ``LegalityGrid``'s tables is the ``World`` query it stands for."""
+    rng = random.Random(11)
+    for _ in range(20):
+        world = random_world(rng)
+        region = search_region(world, (Foot(0, 0, 0, 0),), rng.randint(0, 3))
+        lift = rng.choice((None, rng.randint(-1, 5)))
+        grid = LegalityGrid(world, region, lift, rng.randint(0, 3))
+        index_ok = grid.index_ok()
+        n_i, n_j, n_half = rng.randint(1, 4), rng.randint(1, 4), rng.randint(0, 5)
+        box = grid.box_clear(n_i, n_j, n_half)
+        for _ in range(300):
+            i = rng.randint(region.i_min - 2, region.i_max + 2)
+            j = rng.randint(region.j_min - 2, region.j_max + 2)
+            h = rng.randint(-1, region.h_max + 2)
+            yaw = rng.randrange(4)
+            foot = Foot(i, j, h, yaw)
+            legal = region.contains(foot.stripe(), h) and world.stripe_legal(foot.stripe(), h)
+            assert bool(grid.foot_ok(yaw)[grid.flat(i, j, h)]) == legal, foot
+            if region.contains([(i, j), (i + n_i - 1, j + n_j - 1)], max(h, 0)):
+                clear = world.box_clear(i, i + n_i - 1, j, j + n_j - 1, h, h + n_half)
+                assert bool(box[grid.flat(i, j, h)]) == clear, (i, j, h, n_i, n_j, n_half)
+                heights = _foot_heights(world, region, (i, j))
+                assert bool(index_ok[grid.flat(i, j, h)]) == (h in heights), (i, j, h)
