@@ -95,7 +95,7 @@ class RelativeMove:
     before (lo) and after (hi) the move, of the body's columns (``stance.successor``)."""
 
 
-@functools.cache
+@functools.lru_cache(maxsize=8192)
 def relative_moves(
     heading: int, planted_yaw: int, moving: tuple[int, int, int, int]
 ) -> tuple[RelativeMove, ...]:
