@@ -44,19 +44,21 @@ THESIS_STEP_ON = {2: "26-37 %", 4: "10 %"}
 GAP_CELLS = 6
 
 
-def planned_blocks(name: str) -> list[BlockPlacement]:
-    """The structure planned by the search planner, every prefix certified (as ``plan``)."""
+def planned_blocks(name: str) -> tuple[list[BlockPlacement], float]:
+    """The structure planned by the search planner, every prefix certified (as ``plan``), and
+    the plan's coverage of the target."""
     executor = LocalExecutor(1)
     try:
         out = plan_target(cells_of(name), PlanSettings(strategy="search"), executor, oracle,
                           judge=judge)  # fmt: skip
     finally:
         executor.close()
-    return [
+    blocks = [
         BlockPlacement(block=s.block_name, yaw_quarter_turns=s.yaw,
                        anchor=(int(s.anchor[0]), int(s.anchor[1]), int(s.anchor[2])))
         for s in out.steps
     ]  # fmt: skip
+    return blocks, out.coverage
 
 
 def scene_of(entries: Sequence[tuple[str, list[BlockPlacement], int]], copies: int) -> Layout:
@@ -163,9 +165,10 @@ def main() -> int:
     def blocks(name: str) -> list[BlockPlacement]:
         if name not in cache:
             t0 = time.perf_counter()
-            cache[name] = planned_blocks(name)
+            cache[name], coverage = planned_blocks(name)
             print(
-                f"  planned {name}: {len(cache[name])} blocks in {time.perf_counter() - t0:.1f} s"
+                f"  planned {name}: {len(cache[name])} blocks, coverage {coverage:.1%}, in "
+                f"{time.perf_counter() - t0:.1f} s"
             )
         return cache[name]
 
