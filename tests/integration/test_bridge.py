@@ -36,6 +36,8 @@ from proto.bridge import (
     SendRequest,
 )
 from proto.client import Client, connect
+from proto.fleet import BUILD as FLEET_BUILD
+from proto.fleet import FleetBuildRequest, SceneStructure, VillageScene
 from proto.messages import Empty
 from proto.planner import PLAN, PlanRequest
 from proto.procedures import info
@@ -96,7 +98,7 @@ def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
     site = Site(
         name=SITE,
         listen=(f"tcp/127.0.0.1:{free_port()}",),
-        services=["voxeliser", "stability", "planner", "twin"],
+        services=["voxeliser", "stability", "planner", "twin", "fleet"],
         log_dir=root / "logs",
         data_dir=root / "data",
     )
@@ -208,6 +210,38 @@ def test_the_cantilever_build_drives_the_emulator_through_pause_and_drop(rig: Ri
     acked = [e for e in rig.seen("acked") if e.seq is not None and e.seq >= ran[0].seq]
     assert sorted({e.seq for e in acked}) == [e.seq for e in ran]
     assert rig.seen("disconnected") and len(rig.seen("connected")) >= 2
+
+
+def test_the_fleet_drives_the_emulator_with_the_cantilevers_macros(rig: Rig) -> None:
+    """The hardware case through the fleet (fleet -> bridge -> emulator): the fleet's build of
+    the cantilever, played on its robots' key, runs every planned macro once, in order."""
+    with connect(site=SITE, endpoint=rig.site.endpoint, timeout_s=60) as client:
+        voxels = client.call(VOXELISE, VoxeliseRequest(structure="cantilever-half"))
+        plan = client.run_job(
+            PLAN,
+            PlanRequest(target=voxels.grid, name="cantilever-half", strategy="search"),
+            timeout_s=300,
+        )
+        entry = SceneStructure(
+            id="cantilever", name="cantilever-half", blocks=plan.structure.blocks, robots=1
+        )
+        before = len(rig.emulator.executed())
+        scene = VillageScene(name="cantilever", structures=[entry])
+        build = client.run_job(FLEET_BUILD, FleetBuildRequest(scene=scene), timeout_s=300)
+        moves = [e for e in build.events if e.kind in LOCOMOTION]
+        assert build.robots == ["cantilever:0"] and build.placements == len(plan.structure.blocks)
+        wait_for(
+            lambda: (
+                len(rig.emulator.executed()) - before >= len(moves)
+                and robot_status(client).queue_depth == 0
+            ),
+            60,
+            "the fleet's build on the robot",
+        )
+    ran = rig.emulator.executed()[before:]
+    assert [e.packet.action for e in ran if isinstance(e.packet, MacroPacket)] == [
+        e.action for e in moves
+    ]
 
 
 def test_a_wrong_token_is_refused_and_a_garbled_packet_is_dropped(rig: Rig) -> None:
