@@ -16,6 +16,7 @@ version it is tested against.
 
 from __future__ import annotations
 
+import functools
 import heapq
 from typing import Final
 
@@ -46,6 +47,21 @@ _OFFSETS: Final[tuple[Column, ...]] = tuple(
 """The flood's edges, (di, dj) of the index cell."""
 
 
+@functools.lru_cache(maxsize=64)
+def _edges(
+    stride_i: int, stride_j: int, t_i: int, t_j: int
+) -> tuple[tuple[int, int, int, int, int, int, int], ...]:
+    """The flood's edges in a grid of these strides: (di, dj, flat offset of the column, and the
+    four corner offsets of the swing rectangle in the summed-area table, ``LegalityGrid.
+    blocked_sums``, whose row strides are t_i and t_j)."""
+    return tuple(
+        (di, dj, di * stride_i + dj * stride_j,
+         (max(0, di) + 1) * t_i + (max(0, dj) + 1) * t_j, min(0, di) * t_i + (max(0, dj) + 1) * t_j,
+         (max(0, di) + 1) * t_i + min(0, dj) * t_j, min(0, di) * t_i + min(0, dj) * t_j)
+        for di, dj in _OFFSETS
+    )  # fmt: skip
+
+
 def reachable(world: World, start: Stance, goal: Foot, region: Region) -> bool:
     """Cheap pre-check: can a single foot walk from either start foot to the goal stripe?
 
@@ -72,12 +88,7 @@ def reachable_in(grid: LegalityGrid, start: Stance, goal: Foot) -> bool:
     _, n_j, n_h = grid.shape()
     t_i, t_j = (n_j + 1) * n_h, n_h
     top_h = region.h_max + 1
-    edges = [
-        (di, dj, di * grid.stride_i + dj * grid.stride_j,
-         (max(0, di) + 1) * t_i + (max(0, dj) + 1) * t_j, min(0, di) * t_i + (max(0, dj) + 1) * t_j,
-         (max(0, di) + 1) * t_i + min(0, dj) * t_j, min(0, di) * t_i + min(0, dj) * t_j)
-        for di, dj in _OFFSETS
-    ]  # fmt: skip
+    edges = _edges(grid.stride_i, grid.stride_j, t_i, t_j)
     heights: dict[int, list[int]] = {}
     """Per column (its flat index at h = 0): the heights its cell can be a stripe's index at."""
     targets = {grid.flat(i, j, goal.h) for i, j in goal.stripe()}
@@ -111,8 +122,8 @@ def reachable_in(grid: LegalityGrid, start: Stance, goal: Foot) -> bool:
                     continue
                 # The swing box holds the rectangle between the index cells; its floor is the
                 # highest of the two soles and the planted one, within MAX_SPLIT of both ends.
-                top = max(h, h2)
-                for floor in range(top, max(top, min(h, h2) + MAX_SPLIT_HALF_VOXELS) + 1):
+                top, low = (h, h2) if h > h2 else (h2, h)
+                for floor in range(top, max(top, low + MAX_SPLIT_HALF_VOXELS) + 1):
                     at = corner + floor
                     if sums[at + c11] - sums[at + c01] - sums[at + c10] + sums[at + c00] == 0:
                         break

@@ -259,7 +259,7 @@ class LegalityGrid:
         return out
 
     def _standable(self) -> tuple[NDArray[np.bool_], NDArray[np.bool_], NDArray[np.bool_]]:
-        """(clear, support, inside), each (n_i, n_j, n_h): the column clear with a stance's
+        """(clear, support, inside), each flat over the grid: the column clear with a stance's
         headroom, a sole there supported (``World.is_supported``; the ground at h = 0), and
         the column and height inside the region."""
         if self._standing is None:
@@ -278,7 +278,7 @@ class LegalityGrid:
                 r.j_min - self.j0 : r.j_max - self.j0 + 1,
                 (hs >= 0) & (hs <= r.h_max),
             ] = True
-            self._standing = (clear, support, inside)
+            self._standing = (clear.reshape(-1), support.reshape(-1), inside.reshape(-1))
         return self._standing
 
     def foot_ok(self, yaw: int) -> bytes:
@@ -289,8 +289,9 @@ class LegalityGrid:
         if table is None:
             clear, support, inside = self._standable()
             lx, ly = LEFT[yaw % N_HEADINGS]
+            left = lx * self.stride_i + ly * self.stride_j
             free = inside & clear
-            ok = free & _shift(free, lx, ly) & (support | _shift(support, lx, ly))
+            ok = free & _ahead(free, left) & (support | _ahead(support, left))
             table = self._tables[key] = ok.tobytes()
         return table
 
@@ -303,16 +304,19 @@ class LegalityGrid:
         if table is None:
             clear, support, inside = self._standable()
             held = clear & support
-            beside = _shift(held, 1, 0) | _shift(held, -1, 0) | _shift(held, 0, 1)
-            ok = inside & clear & (support | beside | _shift(held, 0, -1))
+            beside = support.copy()
+            for d in (self.stride_i, -self.stride_i, self.stride_j, -self.stride_j):
+                beside |= _ahead(held, d)
+            ok = inside & clear & beside
             table = self._tables[key] = ok.tobytes()
         return table
 
     def blocked_sums(self, n_half: int) -> memoryview:
         """Summed-area table of columns *not* clear from h up to h + n_half: entry
         ``(i + 1) * (n_j + 1) * n_h + (j + 1) * n_h + h`` (grid-relative i, j, h) counts the
-        blocked columns i' <= i, j' <= j at height h, so any rectangle's count is four reads
-        (``box_blocked``). One table serves every rectangle, for searches that use many."""
+        blocked columns i' <= i, j' <= j at height h, so any rectangle's count is four reads.
+        One table serves every rectangle, for the pre-check's many
+        (``services.twin.reachability.reachable_in``)."""
         n_i, n_j, n_h = self.shape()
         sums = np.zeros((n_i + 1, n_j + 1, n_h), np.int32)
         blocked = ~self._clear(n_half)
@@ -321,17 +325,19 @@ class LegalityGrid:
 
     def box_clear(self, n_i: int, n_j: int, n_half: int) -> bytes:
         """Per flat index of a box's low corner (i0, j0, h0): columns i0 .. i0 + n_i - 1 by
-        j0 .. j0 + n_j - 1 all clear from h0 up to h0 + n_half (``World.box_clear``)."""
+        j0 .. j0 + n_j - 1 all clear from h0 up to h0 + n_half (``World.box_clear``), for boxes
+        within the grid (a box running off its far side in j reads the next row of columns;
+        the search's boxes lie over stripes in the region)."""
         key = ("box", n_i, n_j, n_half)
         table = self._tables.get(key)
         if table is None:
-            clear = self._clear(n_half)
+            clear = self._clear(n_half).reshape(-1)
             rows = clear.copy()
             for a in range(1, n_i):
-                rows &= _shift(clear, a, 0)
+                _and_ahead(rows, clear, a * self.stride_i)
             box = rows.copy()
             for b in range(1, n_j):
-                box &= _shift(rows, 0, b)
+                _and_ahead(box, rows, b * self.stride_j)
             table = self._tables[key] = box.tobytes()
         return table
 
@@ -379,11 +385,18 @@ class LegalityGrid:
         return di * self.stride_i + dj * self.stride_j + dh
 
 
-def _shift(a: NDArray[np.bool_], di: int, dj: int) -> NDArray[np.bool_]:
-    """``out[i, j] = a[i + di, j + dj]``, False where that lies outside the array."""
+def _ahead(a: NDArray[np.bool_], d: int) -> NDArray[np.bool_]:
+    """``out[k] = a[k + d]`` over a flat grid table, False where k + d lies off it."""
     out = np.zeros_like(a)
-    n_i, n_j = a.shape[:2]
-    out[max(0, -di) : n_i - max(0, di), max(0, -dj) : n_j - max(0, dj)] = a[
-        max(0, di) : n_i - max(0, -di), max(0, dj) : n_j - max(0, -dj)
-    ]
+    if d >= 0:
+        out[: a.size - d] = a[d:]
+    else:
+        out[-d:] = a[: a.size + d]
     return out
+
+
+def _and_ahead(out: NDArray[np.bool_], a: NDArray[np.bool_], d: int) -> None:
+    """``out[k] &= a[k + d]`` in place for d > 0, False where k + d lies off the table."""
+    d = min(d, a.size)
+    out[: a.size - d] &= a[d:]
+    out[a.size - d :] = False
