@@ -155,7 +155,8 @@ def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
 
 
 def test_the_cantilever_build_drives_the_emulator_through_pause_and_drop(rig: Rig) -> None:
-    """§5.3.3: the whole cantilever, every planned macro run once, in order."""
+    """§5.3.3: the whole cantilever, built by the fleet (fleet -> bridge -> emulator), every
+    planned macro run once, in order, through a pause, a resume and a dropped connection."""
     with connect(site=SITE, endpoint=rig.site.endpoint, timeout_s=60) as client:
         voxels = client.call(VOXELISE, VoxeliseRequest(structure="cantilever-half"))
         plan = client.run_job(
@@ -164,10 +165,12 @@ def test_the_cantilever_build_drives_the_emulator_through_pause_and_drop(rig: Ri
             timeout_s=300,
         )
         before = len(rig.emulator.executed())
-        build = client.run_job(
-            BUILD, BuildRequest(name="cantilever", blocks=plan.structure.blocks), timeout_s=300
+        entry = SceneStructure(
+            id="cantilever", name="cantilever-half", blocks=plan.structure.blocks, robots=1
         )
-        assert build.placements_done == build.blocks == len(plan.structure.blocks)
+        scene = VillageScene(name="cantilever", structures=[entry])
+        build = client.run_job(FLEET_BUILD, FleetBuildRequest(scene=scene), timeout_s=300)
+        assert build.robots == ["cantilever:0"] and build.placements == len(plan.structure.blocks)
         moves = [e for e in build.events if e.kind in LOCOMOTION]
         gestures = [e for e in build.events if e.kind not in LOCOMOTION]
         assert len(moves) > 100 and gestures
@@ -212,9 +215,9 @@ def test_the_cantilever_build_drives_the_emulator_through_pause_and_drop(rig: Ri
     assert rig.seen("disconnected") and len(rig.seen("connected")) >= 2
 
 
-def test_the_fleet_drives_the_emulator_with_the_cantilevers_macros(rig: Rig) -> None:
-    """The hardware case through the fleet (fleet -> bridge -> emulator): the fleet's build of
-    the cantilever, played on its robots' key, runs every planned macro once, in order."""
+def test_the_twins_build_drives_the_emulator_the_same_way(rig: Rig) -> None:
+    """The twin's own build job, played on its robots' key, runs every planned macro once, in
+    order, as the fleet's does."""
     with connect(site=SITE, endpoint=rig.site.endpoint, timeout_s=60) as client:
         voxels = client.call(VOXELISE, VoxeliseRequest(structure="cantilever-half"))
         plan = client.run_job(
@@ -222,21 +225,19 @@ def test_the_fleet_drives_the_emulator_with_the_cantilevers_macros(rig: Rig) -> 
             PlanRequest(target=voxels.grid, name="cantilever-half", strategy="search"),
             timeout_s=300,
         )
-        entry = SceneStructure(
-            id="cantilever", name="cantilever-half", blocks=plan.structure.blocks, robots=1
-        )
         before = len(rig.emulator.executed())
-        scene = VillageScene(name="cantilever", structures=[entry])
-        build = client.run_job(FLEET_BUILD, FleetBuildRequest(scene=scene), timeout_s=300)
+        build = client.run_job(
+            BUILD, BuildRequest(name="cantilever", blocks=plan.structure.blocks), timeout_s=300
+        )
+        assert build.placements_done == build.placements_planned == len(plan.structure.blocks)
         moves = [e for e in build.events if e.kind in LOCOMOTION]
-        assert build.robots == ["cantilever:0"] and build.placements == len(plan.structure.blocks)
         wait_for(
             lambda: (
                 len(rig.emulator.executed()) - before >= len(moves)
                 and robot_status(client).queue_depth == 0
             ),
             60,
-            "the fleet's build on the robot",
+            "the twin's build on the robot",
         )
     ran = rig.emulator.executed()[before:]
     assert [e.packet.action for e in ran if isinstance(e.packet, MacroPacket)] == [
