@@ -17,13 +17,11 @@ from deploy.cli_common import (
     run_job_with_bar,
     site_client,
 )
-from deploy.cli_twin import BUILD_STAGES, FOOT_RGB, WORLD_RGB, _foot_cells
+from deploy.cli_twin import save_build_picture
 from deploy.cli_voxel import voxelise_request
-from deploy.pictures import contact_sheet
 from proto.fleet import (
     BUILD,
     SCENE,
-    FleetBuildReply,
     FleetBuildRequest,
     Pose,
     SceneRequest,
@@ -63,26 +61,6 @@ def planned_scene(client: Any, args: argparse.Namespace) -> VillageScene:
         poses=poses,
     )
     return VillageScene(name=name, structures=[entry])
-
-
-def save_fleet_picture(reply: FleetBuildReply, path: Path) -> Path:
-    """The village at a few points of the simulated clock, with every robot's feet (teal)."""
-    items: list[tuple[Any, str, Any]] = []
-    end = max(reply.sim_time_s, 1e-9)
-    for fraction in BUILD_STAGES:
-        t = fraction * end
-        placed = [e.cells for e in reply.events if e.time_s <= t and len(e.cells)]
-        built = np.concatenate(placed) if placed else np.zeros((0, 3), dtype=np.int32)
-        last = {e.robot: e.stance for e in reply.events if e.time_s <= t}
-        feet = _foot_cells(last.values())
-        shown = np.concatenate([built.astype(np.int64), feet])
-        colours = np.concatenate(
-            [np.tile(WORLD_RGB, (len(built), 1)), np.tile(FOOT_RGB, (len(feet), 1))]
-        )
-        items.append((shown, f"{t / 60.0:.0f} min: {len(built)} cells", colours))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    contact_sheet(items, columns=len(items)).save(path, "PNG")
-    return path
 
 
 def cmd_scene(args: argparse.Namespace) -> None:
@@ -132,7 +110,7 @@ def cmd_build(args: argparse.Namespace) -> None:
     result: dict[str, Any] = json.loads(reply.model_dump_json(exclude={"events"}))
     result["events"] = len(reply.events)
     if args.out is not None:
-        picture = save_fleet_picture(reply, args.out / f"{reply.name}.fleet.png")
+        picture = save_build_picture(reply, args.out / f"{reply.name}.fleet.png")
         result["files"] = {"picture": str(picture)}
         human += f"\n  wrote {picture}"
     emit(args, result, human)

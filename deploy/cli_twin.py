@@ -22,6 +22,7 @@ from deploy.cli_common import (
 from deploy.cli_voxel import voxelise_request
 from deploy.pictures import contact_sheet
 from proto import codec
+from proto.fleet import FleetBuildReply
 from proto.messages import Empty
 from proto.planner import PLAN, PlanRequest
 from proto.twin import (
@@ -173,8 +174,9 @@ BUILD_STAGES: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0)
 """Fractions of the simulated build time the build picture shows."""
 
 
-def save_build_picture(reply: BuildReply, path: Path) -> Path:
-    """The structure at a few points of the simulated clock, with each robot's feet (teal)."""
+def save_build_picture(reply: BuildReply | FleetBuildReply, path: Path) -> Path:
+    """The structure at a few points of the simulated clock, with each robot's feet (teal): a
+    twin build or a fleet's village."""
     items: list[tuple[Any, str, Any]] = []
     end = max(reply.sim_time_s, 1e-9)
     for fraction in BUILD_STAGES:

@@ -46,7 +46,6 @@ from prometheus_client.parser import text_string_to_metric_families
 from tqdm import tqdm
 
 from deploy.cli_evolver import evolve_summary, save_evolve_picture
-from deploy.cli_fleet import save_fleet_picture
 from deploy.cli_planner import plan_summary, save_plan_picture
 from deploy.cli_stability import analyse_structure, unstable_voxels, verdict_cells
 from deploy.cli_twin import save_build_picture, save_path_picture
@@ -476,7 +475,7 @@ def fleet_stage(client: Client, out: Path) -> dict[str, Any]:
         FLEET_BUILD, FleetBuildRequest(scene=scene, sequential=True, play=False),
         PLAN_JOB_TIMEOUT_S,
     )  # fmt: skip
-    picture = save_fleet_picture(parallel, out / "fleet-village.png")
+    picture = save_build_picture(parallel, out / "fleet-village.png")
     return {
         "fleet": {
             "structure": PLAN_STRUCTURES[0],
