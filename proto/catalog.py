@@ -90,6 +90,10 @@ def parse_block_name(name: str) -> BlockName:
     return BlockName(nx, ny, courses, offset, axes, chain)
 
 
+_ROTATED: dict[tuple[str, int], NDArray[np.int64]] = {}
+"""``Block.rotated``'s answers by (name, quarter turns): a name fixes the block's cells."""
+
+
 @dataclass(frozen=True)
 class Block:
     """A catalog block: its name and its cells.
@@ -121,8 +125,15 @@ class Block:
         return (int(ext[0]), int(ext[1]), int(ext[2]))
 
     def rotated(self, quarter_turns: int) -> NDArray[np.int64]:
-        """(n_cells, 3) int64 offsets after ``quarter_turns`` yaw turns about +z, re-anchored."""
-        return rotate_offsets(self.offsets, quarter_turns)
+        """(n_cells, 3) int64 offsets after ``quarter_turns`` yaw turns about +z, re-anchored;
+        read-only and computed once per block and turn (the twin asks thousands of times)."""
+        key = (self.name, quarter_turns % 4)
+        out = _ROTATED.get(key)
+        if out is None or len(out) != len(self.offsets):
+            out = rotate_offsets(self.offsets, quarter_turns)
+            out.setflags(write=False)
+            _ROTATED[key] = out
+        return out
 
     def orientations(self) -> tuple[NDArray[np.int64], ...]:
         """The four yaw orientations' offsets, in YAW_QUARTER_TURNS order (may repeat)."""
