@@ -57,15 +57,25 @@ class Pose(Message):
     yaw_quarter_turns: int = Field(default=0, ge=0, le=3)
 
 
+class Feed(Message):
+    """A feed point shared by some of a structure's robots (§7.2-7.3: finite feeds instead of
+    one per robot): the robots (indices in the structure's fleet) that pick up from it and how
+    many it serves at once. A robot in no feed has a feed of its own."""
+
+    robots: list[int] = Field(min_length=1, max_length=16)
+    capacity: int = Field(default=1, ge=1, le=16)
+
+
 class SceneStructure(Message):
     """One entry of a scene's ``structures``: its blocks (in build order, anchored at the
-    ground, k = 0), name, fleet size and poses (one per copy)."""
+    ground, k = 0), name, fleet size, shared feed points and poses (one per copy)."""
 
     id: str = Field(min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_-]+$")
     name: str = Field(min_length=1, max_length=64)
     blocks: list[BlockPlacement] = Field(min_length=1)
     robots: int = Field(default=1, ge=1, le=16)
     real_mode: bool = False
+    feeds: list[Feed] = Field(default_factory=list, max_length=16)
     poses: list[Pose] = Field(default_factory=lambda: [Pose()], min_length=1, max_length=64)
 
 
@@ -171,6 +181,7 @@ class FleetBuildReply(Message):
     placements: int
     moves: int
     conflicts: int
+    feed_waits: int
     reassigned: int
     sim_time_s: float
     wall_s: float

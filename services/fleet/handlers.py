@@ -111,6 +111,7 @@ def reply_of(layout: Layout, result: FleetResult) -> FleetBuildReply:
         placements=result.placements,
         moves=sum(s.moves for s in result.structures),
         conflicts=result.conflicts,
+        feed_waits=result.feed_waits,
         reassigned=result.reassigned,
         sim_time_s=result.sim_time_s,
         wall_s=result.wall_s,

@@ -151,6 +151,8 @@ class PlacedStructure:
     robots: tuple[str, ...]
     """``copy:robot`` names."""
     real_mode: bool
+    feeds: tuple[tuple[tuple[int, ...], int], ...] = ()
+    """Shared feed points: (robot indices, capacity)."""
 
     @property
     def footprint(self) -> tuple[int, int, int, int]:
@@ -188,9 +190,21 @@ def _place(entry: SceneStructure, k: int, pose: Pose) -> PlacedStructure:
             raise SceneError(f"{entry.id}: blocks[{n}] is below the ground", "blocks")
         cells |= mine
     robots = tuple(robot_id(copy_id, r) for r in range(entry.robots))
+    fed: set[int] = set()
+    for n, feed in enumerate(entry.feeds):
+        for r in feed.robots:
+            if not 0 <= r < entry.robots:
+                raise SceneError(
+                    f"{entry.id}: feeds[{n}] names robot {r} of {entry.robots}", "feeds"
+                )
+            if r in fed:
+                raise SceneError(f"{entry.id}: robot {r} draws from two feeds", "feeds")
+            fed.add(r)
+    feeds = tuple((tuple(f.robots), f.capacity) for f in entry.feeds)
     return PlacedStructure(
-        copy_id, entry.id, entry.name, tuple(blocks), frozenset(cells), robots, entry.real_mode
-    )
+        copy_id, entry.id, entry.name, tuple(blocks), frozenset(cells), robots, entry.real_mode,
+        feeds,
+    )  # fmt: skip
 
 
 def _gap(a: PlacedStructure, b: PlacedStructure) -> int:

@@ -23,7 +23,9 @@ earliest time at which
 3. it lands its block after every cycle planned before it that walks there has finished (they
    were planned without it);
 4. no other robot's cycle sweeps a column it sweeps during the same time (defer-and-retry: each
-   deferral is a *conflict*).
+   deferral is a *conflict*);
+5. its pickup finds a free place at its feed, where robots share a feed point of finite
+   capacity (§7.2-7.3; each such deferral is a *feed wait*).
 
 Nearness is by plan column: the cells a cycle's stances stand on and its block lands in,
 grown by ``NEAR_CELLS``. So no two robots stand in one column at one time, and every cycle
@@ -118,6 +120,8 @@ class FleetRobot:
     clock_s: float = 0.0
     drop_s: float | None = None
     alive: bool = True
+    feed: tuple[str, int] | None = None
+    """The shared feed point it picks up from (copy id, feed index); None: its own."""
 
     @property
     def home(self) -> StanceState:
@@ -174,6 +178,8 @@ class FleetResult:
     structures: tuple[StructureOutcome, ...]
     conflicts: int
     """Deferrals of rule 4 (two robots' cycles in one column at one time)."""
+    feed_waits: int
+    """Deferrals of rule 5 (a shared feed serving as many robots as it can)."""
     reassigned: int
     """Blocks moved from a robot that dropped out to another."""
     sim_time_s: float
@@ -263,6 +269,10 @@ class _Sim:
         self.copies: dict[str, _Copy] = {}
         self.robots: list[FleetRobot] = []
         self.outcomes: dict[str, StructureOutcome] = {}
+        self.feed_capacity: dict[tuple[str, int], int] = {}
+        self.feed_use: dict[tuple[str, int], list[tuple[float, float]]] = {}
+        """Each shared feed's committed pickups, (start, end)."""
+        self.feed_waits = 0
         for s in layout.structures:
             units: list[BlockPlacement] = []
             source: list[int] = []
@@ -280,10 +290,15 @@ class _Sim:
             self.copies[s.copy_id] = copy
             self.outcomes[s.copy_id] = StructureOutcome(s.copy_id, len(units))
             rm = s.real_mode if real_mode is None else real_mode
+            feed_of = {r: n for n, (members, _) in enumerate(s.feeds) for r in members}
+            for n, (_, capacity) in enumerate(s.feeds):
+                self.feed_capacity[(s.copy_id, n)] = capacity
+                self.feed_use[(s.copy_id, n)] = []
             for r, stripe in enumerate(stripes):
                 name = robot_id(s.copy_id, r)
+                feed = (s.copy_id, feed_of[r]) if r in feed_of else None
                 self.robots.append(
-                    FleetRobot(name, s.copy_id, r, stripe, rm, drop_s=drop_s.get(name))
+                    FleetRobot(name, s.copy_id, r, stripe, rm, drop_s=drop_s.get(name), feed=feed)
                 )
 
         for a in self.copies.values():
@@ -323,9 +338,10 @@ class _Sim:
 
     def _schedule(
         self, rob: FleetRobot, reply: CycleReply, earliest_s: float
-    ) -> tuple[float, int, Reservation]:
+    ) -> tuple[float, int, int, Reservation]:
         """The start time of a planned cycle under rules 1-4 (module docstring), the deferrals
-        rule 4 made, and the reservation it would hold (not yet committed)."""
+        rule 4 made, the feed waits rule 5 made, and the reservation it would hold (not yet
+        committed)."""
         stood: set[Column] = set()
         for st in reply.steps:
             stood |= stance_columns(st.stance)
@@ -343,8 +359,13 @@ class _Sim:
         for r in near:  # rule 2: what it was planned against has landed
             if r.landed & cols:
                 s = max(s, r.land_s)
-        deferred = 0
-        for _ in range(2 * len(near) + 1):  # rules 3 and 4 push s only later: bounded
+        pickup = (
+            reply.steps[0].duration_s if reply.steps and reply.steps[0].kind == "pickup" else 0.0
+        )
+        feed = self.feed_use.get(rob.feed) if rob.feed is not None else None
+        capacity = self.feed_capacity.get(rob.feed, 0) if rob.feed is not None else 0
+        deferred = waits = 0
+        for _ in range(2 * len(near) + len(feed or ()) + 1):  # s only moves later: bounded
             moved = False
             for r in near:
                 if r.columns & land_cols and s + offset < r.end_s:  # rule 3
@@ -352,13 +373,23 @@ class _Sim:
                 if r.robot != rob.name and r.columns & cols and r.start_s < s + d and s < r.end_s:
                     s, moved = r.end_s, True  # rule 4: defer and retry
                     deferred += 1
+            if feed is not None and pickup > 0.0:  # rule 5: a free place at a shared feed
+                busy = [t1 for t0, t1 in feed if t0 < s + pickup and s < t1]
+                if len(busy) >= capacity:
+                    s, moved = min(busy), True
+                    waits += 1
             if not moved:
                 break
-        return s, deferred, Reservation(rob.name, s, s + d, s + offset, frozenset(cols),
+        return s, deferred, waits, Reservation(rob.name, s, s + d, s + offset, frozenset(cols),
                                         frozenset(landed))  # fmt: skip
 
-    def _commit(self, res: Reservation, deferred: int) -> None:
+    def _commit(
+        self, rob: FleetRobot, res: Reservation, deferred: int, waits: int, pickup_s: float
+    ) -> None:
         self.conflicts += deferred
+        self.feed_waits += waits
+        if rob.feed is not None and pickup_s > 0.0:
+            self.feed_use[rob.feed].append((res.start_s, res.start_s + pickup_s))
         self.reservations.append(res)
         for c in res.columns:
             self.by_column.setdefault(c, []).append(len(self.reservations) - 1)
@@ -383,10 +414,12 @@ class _Sim:
         earliest = max(rob.clock_s, copy.release_s)
         if self.sequential:
             earliest = max(earliest, copy.busy_until_s)
-        start, deferred, res = self._schedule(rob, reply, earliest)
+        start, deferred, waits, res = self._schedule(rob, reply, earliest)
         if rob.drop_s is not None and start >= rob.drop_s:
             return None
-        self._commit(res, deferred)
+        first = reply.steps[0] if reply.steps else None
+        pickup_s = first.duration_s if first and first.kind == "pickup" else 0.0
+        self._commit(rob, res, deferred, waits, pickup_s)
         t = start
         landed = tuple((int(i), int(j), int(k)) for i, j, k in reply.landed_cells.tolist())
         for st in reply.steps:
@@ -503,7 +536,7 @@ def simulate(
     events = tuple(sorted(sim.events, key=lambda e: (e.time_s, e.robot)))
     end = max((e.time_s + e.duration_s for e in events), default=0.0)
     return FleetResult(
-        events, tuple(sim.outcomes.values()), sim.conflicts, sim.reassigned, end,
+        events, tuple(sim.outcomes.values()), sim.conflicts, sim.feed_waits, sim.reassigned, end,
         time.perf_counter() - t0, sim.cycles,
     )  # fmt: skip
 

@@ -8,7 +8,7 @@ import pytest
 
 from deploy.site import Site
 from proto.client import Client, connect
-from proto.fleet import Pose, SceneStructure, VillageScene
+from proto.fleet import Feed, Pose, SceneStructure, VillageScene
 from proto.messages import BlockPlacement
 from proto.twin import BUILD, CYCLE, BuildRequest
 from services.fleet.scene import merge_scene
@@ -24,6 +24,13 @@ SQUARE = [  # a 6x6x2 slab of 2x2 blocks, course by course
     for k in range(2)
     for i in range(0, 6, 2)
     for j in range(0, 6, 2)
+]
+
+
+LEGS = [  # two 2x4 legs, three courses each, twelve cells apart (the simple bench's)
+    BlockPlacement(block="2x4", yaw_quarter_turns=0, anchor=(i, 0, k))
+    for k in range(3)
+    for i in (0, 12)
 ]
 
 
@@ -109,3 +116,43 @@ def test_a_village_builds_its_copies_in_parallel(client: Client, alone: FleetRes
     assert village.sim_time_s == pytest.approx(alone.sim_time_s, rel=0.2)
     assert not set(placed_cells(village, "sq-1")) & set(placed_cells(village, "sq-2"))
     assert occupancy_clashes(village.events) == []
+
+
+def pickups(result: FleetResult) -> list[tuple[float, float, str]]:
+    return [
+        (e.time_s, e.time_s + e.duration_s, e.robot) for e in result.events if e.kind == "pickup"
+    ]
+
+
+def most_at_once(spans: list[tuple[float, float, str]]) -> int:
+    edges = sorted([(t0, 1) for t0, _, _ in spans] + [(t1, -1) for _, t1, _ in spans])
+    now = top = 0
+    for _, step in edges:  # an end at t sorts before a start at t
+        now += step
+        top = max(top, now)
+    return top
+
+
+@pytest.mark.parametrize("capacity", [1, 2])
+def test_a_shared_feed_never_serves_more_robots_than_its_capacity(
+    client: Client, capacity: int
+) -> None:
+    """Two legs twelve cells apart, a robot at each end: with a feed of its own each, both pick
+    up at once; drawing from one feed point of capacity 1 they never do, with capacity 2 they
+    may."""
+
+    def legs(feeds: list[Feed]) -> VillageScene:
+        entry = SceneStructure(id="legs", name="legs", blocks=LEGS, robots=2, feeds=feeds)
+        return VillageScene(name="fed", structures=[entry])
+
+    result = run(client, legs([Feed(robots=[0, 1], capacity=capacity)]))
+    (out,) = result.structures
+    assert out.placed == len(LEGS) and not out.failed
+    spans = pickups(result)
+    assert {r for _, _, r in spans} == {"legs:0", "legs:1"}
+    assert most_at_once(spans) == capacity
+    assert occupancy_clashes(result.events) == []
+    own = run(client, legs([]))
+    assert most_at_once(pickups(own)) == 2
+    assert (result.feed_waits > 0) == (capacity == 1)
+    assert result.sim_time_s >= own.sim_time_s

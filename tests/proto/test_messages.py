@@ -39,6 +39,7 @@ from proto.evolver import (
     SupportsRequest,
 )
 from proto.fleet import (
+    Feed,
     FleetBuildReply,
     FleetBuildRequest,
     Handoff,
@@ -262,6 +263,7 @@ SCENE_STRUCTURE = SceneStructure(
     name="simple bench",
     blocks=[BlockPlacement(block="2x4", yaw_quarter_turns=0, anchor=(0, 0, 0))],
     robots=2,
+    feeds=[Feed(robots=[0, 1], capacity=1)],
     poses=[Pose(), Pose(offset_cells=(20, 0), yaw_quarter_turns=2)],
 )
 PLACED_SUMMARY = PlacedSummary(
@@ -631,6 +633,7 @@ EXAMPLES: dict[type[Message], Message] = {
         certified=True,
     ),
     Pose: Pose(offset_cells=(10, 0), yaw_quarter_turns=1),
+    Feed: Feed(robots=[0, 1], capacity=1),
     SceneStructure: SCENE_STRUCTURE,
     VillageScene: VillageScene(name="village", structures=[SCENE_STRUCTURE]),
     SceneRequest: SceneRequest(scene=VillageScene(name="village", structures=[SCENE_STRUCTURE])),
@@ -652,6 +655,7 @@ EXAMPLES: dict[type[Message], Message] = {
         placements=1,
         moves=20,
         conflicts=2,
+        feed_waits=1,
         reassigned=0,
         sim_time_s=180.0,
         wall_s=0.5,

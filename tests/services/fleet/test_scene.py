@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from proto.fleet import Handoff, Pose, SceneStructure, VillageScene, robot_id
+from proto.fleet import Feed, Handoff, Pose, SceneStructure, VillageScene, robot_id
 from proto.lattice import PITCH_M
 from proto.messages import BlockPlacement
 from services.fleet.scene import (
@@ -137,3 +137,15 @@ def test_structures_that_overlap_or_crowd_each_other_are_refused() -> None:
     assert len(merge_scene(scene(a, far)).structures) == 2
     with pytest.raises(SceneError, match="unique"):
         merge_scene(scene(a, a))
+
+
+def test_a_feed_names_robots_of_its_structure_once() -> None:
+    ok = SceneStructure(id="a", name="a", blocks=WALL, robots=3,
+                        feeds=[Feed(robots=[0, 2], capacity=1)])  # fmt: skip
+    (placed,) = merge_scene(scene(ok)).structures
+    assert placed.feeds == (((0, 2), 1),)
+    for feeds in ([Feed(robots=[3])], [Feed(robots=[0]), Feed(robots=[0, 1])]):
+        bad = SceneStructure(id="a", name="a", blocks=WALL, robots=3, feeds=feeds)
+        with pytest.raises(SceneError) as err:
+            merge_scene(scene(bad))
+        assert err.value.field == "feeds"
