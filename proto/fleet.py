@@ -18,7 +18,7 @@ from typing import Final, Literal
 
 from pydantic import Field
 
-from proto.lattice import PITCH_M
+from proto.lattice import PITCH_M, SNAP_FIT_FRESH_N
 from proto.messages import Array, BlockPlacement, Message
 from proto.planner import PlanReply
 from proto.procedures import JobProcedure, Procedure
@@ -153,6 +153,11 @@ class FleetBuildRequest(SceneRequest):
 
     real_mode: bool | None = None
     sequential: bool = False
+    check_stances: bool = True
+    """Check every stance on the structure with the stability service (its load map, an exact
+    solve where the map does not decide) and plan a cycle again around one that fails."""
+    t_snap_n: float = Field(default=SNAP_FIT_FRESH_N, gt=0.0)
+    """T_snap^max of the stance checks (eq. 3.6)."""
     drop_out_s: dict[str, float] = Field(default_factory=dict)
     play: bool = True
 
@@ -182,6 +187,7 @@ class FleetBuildReply(Message):
     moves: int
     conflicts: int
     feed_waits: int
+    stance_rejections: int
     reassigned: int
     sim_time_s: float
     wall_s: float

@@ -19,7 +19,7 @@ from proto.fleet import (
 )
 from proto.twin import RobotEvent
 from services.fleet.scene import Layout, SceneError, decode_handoff, merge_scene
-from services.fleet.simulate import CyclePlanner, FleetResult, OnPlaced, simulate
+from services.fleet.simulate import CyclePlanner, FleetResult, OnPlaced, StanceJudge, simulate
 
 ProgressFn = Callable[[str, float, str], None]
 
@@ -112,6 +112,7 @@ def reply_of(layout: Layout, result: FleetResult) -> FleetBuildReply:
         moves=sum(s.moves for s in result.structures),
         conflicts=result.conflicts,
         feed_waits=result.feed_waits,
+        stance_rejections=result.stance_rejections,
         reassigned=result.reassigned,
         sim_time_s=result.sim_time_s,
         wall_s=result.wall_s,
@@ -126,8 +127,10 @@ def handle_build(
     planner: CyclePlanner,
     progress: ProgressFn,
     on_placed: OnPlaced | None = None,
+    judge: StanceJudge | None = None,
 ) -> tuple[Layout, FleetBuildReply]:
-    """Lay the scene out and simulate its build, each cycle planned by ``planner``."""
+    """Lay the scene out and simulate its build, each cycle planned by ``planner`` and, when
+    the request asks, each stance checked by ``judge``."""
     layout = layout_of(request)
     for name in request.drop_out_s:
         if name not in layout.robots:
@@ -150,5 +153,6 @@ def handle_build(
         real_mode=request.real_mode,
         on_placed=placed,
         sequential=request.sequential,
+        judge=judge if request.check_stances else None,
     )
     return layout, reply_of(layout, result)

@@ -2,15 +2,19 @@
 
 ``scene`` lays a village scene (or a handoff) out and answers the merged layout; ``build`` is
 a job that simulates every structure's fleet on one clock, each robot's cycle planned by the
-site's twin (its ``cycle`` procedure, one query per cycle on the fleet's own session), and
-then plays the timeline on ``lt/{site}/@v1/fleet/evt/robots/{i}``, where the bridge relays it
+site's twin (its ``cycle`` procedure, one query per cycle on the fleet's own session) and each
+of its stances on the structure checked by the site's stability service (``load_map`` once
+per state, ``analyse`` where the map does not decide), and then plays the timeline on
+``lt/{site}/@v1/fleet/evt/robots/{i}``, where the bridge relays it
 to robots whose hardware link is on.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Final
 
+import numpy as np
 import zenoh
 from prometheus_client import Counter, Gauge, Histogram
 
@@ -27,12 +31,26 @@ from proto.fleet import (
     FleetBuildRequest,
 )
 from proto.jobs import ProgressSink
+from proto.stability import (
+    ANALYSE,
+    LOAD_MAP,
+    AnalyseRequest,
+    BlockCells,
+    Load,
+    LoadMapRequest,
+    SolveSettings,
+    StructureInput,
+)
 from proto.twin import CYCLE, CycleReply, CycleRequest
 from services.fleet.handlers import handle_build, handle_scene
-from services.fleet.simulate import CyclePlanner
+from services.fleet.simulate import Cell, CyclePlanner, StanceJudge
+from services.fleet.stances import stability_judge
 
 CYCLE_TIMEOUT_S: Final[float] = 120.0
 """Longest one cycle query to the twin may take (a long carried walk's A* is seconds)."""
+
+STABILITY_TIMEOUT_S: Final[float] = 300.0
+"""Longest one load map or exact solve may take (large structures' maps take seconds)."""
 
 
 class TwinUnavailableError(ServiceError):
@@ -85,12 +103,48 @@ def build(
 
         return plan
 
+    def stability(t_snap_n: float) -> StanceJudge:
+        if runtime.session is None:
+            raise TwinUnavailableError("the fleet is not connected to the bus")
+        client = Client(runtime.session, runtime.site, timeout_s=STABILITY_TIMEOUT_S)
+        settings = SolveSettings(t_snap_n=t_snap_n)
+
+        def structure(blocks: Sequence[tuple[str, tuple[Cell, ...]]]) -> StructureInput:
+            return StructureInput(
+                blocks=[
+                    BlockCells(block_id=b, cells=np.asarray(c, dtype=np.int32).reshape(-1, 3))
+                    for b, c in blocks
+                ]
+            )
+
+        def load_map(
+            blocks: Sequence[tuple[str, tuple[Cell, ...]]],
+        ) -> tuple[np.ndarray, np.ndarray]:
+            reply = client.call(
+                LOAD_MAP, LoadMapRequest(structure=structure(blocks), settings=settings)
+            )
+            return np.asarray(reply.cells), np.asarray(reply.max_load_n)
+
+        def stands(
+            blocks: Sequence[tuple[str, tuple[Cell, ...]]], loads: Sequence[tuple[Cell, float]]
+        ) -> bool:
+            request = AnalyseRequest(
+                structure=structure(blocks),
+                loads=[Load(cell=c, force_n=f) for c, f in loads],
+                settings=settings,
+            )
+            return bool(client.call(ANALYSE, request).stable)
+
+        judge, _ = stability_judge(load_map, stands)
+        return judge
+
     def on_placed(copy_id: str, n: int, total: int) -> None:
         placed.labels(structure=copy_id).set(n)
         planned.labels(structure=copy_id).set(total)
 
     def build_job(request: FleetBuildRequest, sink: ProgressSink) -> FleetBuildReply:
-        layout, reply = handle_build(request, twin_planner(), sink, on_placed)
+        judge = stability(request.t_snap_n) if request.check_stances else None
+        layout, reply = handle_build(request, twin_planner(), sink, on_placed, judge)
         conflicts.inc(reply.conflicts)
         for s in reply.structures:
             placed.labels(structure=s.copy_id).set(s.placed)

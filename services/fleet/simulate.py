@@ -59,11 +59,20 @@ from services.fleet.scene import Layout, PlacedStructure
 CyclePlanner = Callable[[CycleRequest], CycleReply]
 """The twin's ``cycle`` procedure (over the bus in the service)."""
 
+STANCE_RETRIES: Final[int] = 2
+"""Cycles planned again, each with the rejected stance's stripes barred, before the block is
+reported (§7.2-7.3: every stance checked against the structure it stands on)."""
+
 OnPlaced = Callable[[str, int, int], None]
 """Called after each structure placement: (copy id, placed so far, placements planned)."""
 
 Cell = tuple[int, int, int]
 Column = tuple[int, int]
+
+StanceJudge = Callable[[Sequence[tuple[str, tuple[Cell, ...]]], Sequence[StanceState]], int | None]
+"""Given a structure's blocks as they stand (id, cells) and stances of a robot on it, the index
+of the first stance the structure does not carry, or None (the stability service's load map
+with an exact solve where the map does not decide, in the service)."""
 
 CLIMB_PLATE: Final[str] = "2x2"
 """The block that raises a stock pad by one voxel (the twin's climb plate)."""
@@ -180,6 +189,9 @@ class FleetResult:
     """Deferrals of rule 4 (two robots' cycles in one column at one time)."""
     feed_waits: int
     """Deferrals of rule 5 (a shared feed serving as many robots as it can)."""
+    stance_rejections: int
+    """Cycles planned again because a stance would stand where the structure does not carry
+    the robot."""
     reassigned: int
     """Blocks moved from a robot that dropped out to another."""
     sim_time_s: float
@@ -208,6 +220,9 @@ class _Copy:
     """The footprint grown by WORLD_MARGIN_CELLS: the world the twin is sent."""
     cells: set[Cell] = field(default_factory=set)
     """Cells its robots placed (blocks and climb plates)."""
+    built: list[tuple[str, tuple[Cell, ...]]] = field(default_factory=list)
+    """Its structure blocks as placed, (id, cells), for the stance checks (climb plates stand
+    on the ground beside it and carry nothing of it)."""
     neighbours: list[str] = field(default_factory=list)
     """Copies whose bounds meet this one's."""
     deps: list[set[int]] = field(default_factory=list)
@@ -256,8 +271,11 @@ class _Sim:
         real_mode: bool | None,
         on_placed: OnPlaced | None = None,
         sequential: bool = False,
+        judge: StanceJudge | None = None,
     ) -> None:
         self.planner = planner
+        self.judge = judge
+        self.stance_rejections = 0
         self.on_placed = on_placed
         self.sequential = sequential
         self.events: list[FleetEvent] = []
@@ -308,8 +326,10 @@ class _Sim:
             ]  # fmt: skip
 
     # -- the world the twin is sent -------------------------------------------------------
-    def _request(self, rob: FleetRobot, block: BlockPlacement, support: bool,
-                 home: StanceState) -> CycleRequest:  # fmt: skip
+    def _request(
+        self, rob: FleetRobot, block: BlockPlacement, support: bool, home: StanceState,
+        barred: Sequence[StanceState] = (),
+    ) -> CycleRequest:  # fmt: skip
         copy = self.copies[rob.copy_id]
         i0, j0, i1, j1 = copy.bounds
         near = list(copy.cells)
@@ -321,7 +341,7 @@ class _Sim:
         ]  # fmt: skip
         return CycleRequest(
             cells=np.asarray(near, dtype=np.int32).reshape(-1, 3),
-            robots=others,
+            robots=others + list(barred),
             start=rob.home,
             home=home,
             block=block,
@@ -406,11 +426,24 @@ class _Sim:
             else rob.home
         )
         block_idx = None if idx is None else copy.source[idx]
-        reply = self.planner(self._request(rob, block, support, home))
-        self.cycles += 1
-        if reply.status != "planned":
-            out.failed.append((block_idx, rob.name, reply.reason))
-            return False
+        barred: list[StanceState] = []
+        for attempt in range(STANCE_RETRIES + 1):
+            reply = self.planner(self._request(rob, block, support, home, barred))
+            self.cycles += 1
+            if reply.status != "planned":
+                out.failed.append((block_idx, rob.name, reply.reason))
+                return False
+            bad = self._unstable_stance(copy, reply, None if support else (block_idx, block))
+            if bad is None:
+                break
+            self.stance_rejections += 1
+            barred.append(bad)
+            if attempt == STANCE_RETRIES:
+                out.failed.append(
+                    (block_idx, rob.name, "every cycle found stands the robot where the "
+                     "structure does not carry it (stability service)")
+                )  # fmt: skip
+                return False
         earliest = max(rob.clock_s, copy.release_s)
         if self.sequential:
             earliest = max(earliest, copy.busy_until_s)
@@ -430,6 +463,8 @@ class _Sim:
         rob.clock_s = t
         copy.busy_until_s = max(copy.busy_until_s, t)
         copy.cells |= set(landed)
+        if not support:
+            copy.built.append((f"{len(copy.built)}:{block.block}", landed))
         out.moves += reply.moves
         out.step_on_moves += sum(st.kind == "step_on" for st in reply.steps)
         out.finish_s = max(out.finish_s, t)
@@ -443,15 +478,51 @@ class _Sim:
                 self.on_placed(rob.copy_id, out.placed, out.placements_planned)
         return True
 
-    def raise_pad(self, rob: FleetRobot, k_top: int) -> bool:
-        """Climb plates onto the robot's pad until its top is at course ``k_top``."""
+    def _unstable_stance(
+        self, copy: _Copy, reply: CycleReply, block: tuple[int | None, BlockPlacement] | None
+    ) -> StanceState | None:
+        """The first stance of the cycle that stands on the structure where it does not carry
+        the robot: the stances before the gesture on the structure as built, those after it
+        with the block placed too. None without a judge or when all stand."""
+        if self.judge is None:
+            return None
+        before: list[StanceState] = []
+        after: list[StanceState] = []
+        seen: set[str] = set()
+        placed = False
+        for st in reply.steps:
+            if st.kind in ("place", "support"):
+                placed = True
+            key = st.stance.model_dump_json()
+            on_structure = any(f.h_half_voxels > 0 for f in st.stance.feet)
+            if key in seen or not on_structure:
+                continue
+            seen.add(key)
+            (after if placed else before).append(st.stance)
+        landed = tuple((int(i), int(j), int(k)) for i, j, k in reply.landed_cells.tolist())
+        states: list[tuple[list[tuple[str, tuple[Cell, ...]]], list[StanceState]]] = [
+            (list(copy.built), before)
+        ]
+        if block is not None:
+            states.append(([*copy.built, (f"{len(copy.built)}:{block[1].block}", landed)], after))
+        for blocks, stances in states:
+            if stances and blocks:
+                bad = self.judge(blocks, stances)
+                if bad is not None:
+                    return stances[bad]
+        return None
+
+    def raise_pad(self, rob: FleetRobot, k_top: int) -> bool | None:
+        """Climb plates onto the robot's pad until its top is at course ``k_top``; as
+        ``run_cycle`` answers (None: a plate would start after the robot drops out)."""
         while rob.pad_top < k_top:
             i, j = rob.stripe.pad_i, rob.stripe.pad_j
             plate = BlockPlacement(
                 block=CLIMB_PLATE, yaw_quarter_turns=0, anchor=(i, j, rob.pad_top)
             )
-            if not self.run_cycle(rob, plate, None):
-                return False
+            done = self.run_cycle(rob, plate, None)
+            if not done:
+                return done
         return True
 
     # -- the main loop ------------------------------------------------------------------
@@ -524,19 +595,21 @@ def simulate(
     real_mode: bool | None = None,
     on_placed: OnPlaced | None = None,
     sequential: bool = False,
+    judge: StanceJudge | None = None,
 ) -> FleetResult:
     """Build every structure of ``layout`` with its fleet on one clock (module docstring).
     drop_s: robot name -> the simulated time it drops out; real_mode: force step-on mode on or
     off for every robot (None: each structure's own flag); sequential: one robot of a
     structure moves at a time (Fig. 6.8's sequential modes; the structures still run side by
-    side)."""
+    side); judge: the stance check (None: stances are not checked)."""
     t0 = time.perf_counter()
-    sim = _Sim(layout, planner, drop_s or {}, real_mode, on_placed, sequential)
+    sim = _Sim(layout, planner, drop_s or {}, real_mode, on_placed, sequential, judge)
     sim.run()
     events = tuple(sorted(sim.events, key=lambda e: (e.time_s, e.robot)))
     end = max((e.time_s + e.duration_s for e in events), default=0.0)
     return FleetResult(
-        events, tuple(sim.outcomes.values()), sim.conflicts, sim.feed_waits, sim.reassigned, end,
+        events, tuple(sim.outcomes.values()), sim.conflicts, sim.feed_waits,
+        sim.stance_rejections, sim.reassigned, end,
         time.perf_counter() - t0, sim.cycles,
     )  # fmt: skip
 

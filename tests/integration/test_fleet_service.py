@@ -24,8 +24,19 @@ from proto.fleet import (
     SceneStructure,
     VillageScene,
 )
+from proto.lattice import GRAVITY_M_PER_S2, ROBOT_MASS_KG
 from proto.messages import BlockPlacement
+from proto.planner import PLAN, PlanRequest
+from proto.stability import (
+    ANALYSE,
+    AnalyseRequest,
+    BlockCells,
+    Load,
+    SolveSettings,
+    StructureInput,
+)
 from proto.twin import RobotEvent
+from proto.voxeliser import VOXELISE, VoxeliseRequest
 from tests.support import free_port
 
 pytestmark = pytest.mark.integration
@@ -110,3 +121,45 @@ def test_fleet_build_from_the_command_line_plans_a_structure_and_draws_it(
     assert result["robots"] == ["cantilever-half:0", "cantilever-half:1"]
     assert Path(result["files"]["picture"]).stat().st_size > 1000
     assert cli_main(["fleet", "build", *common]) == 1  # neither a scene nor a structure
+
+
+def test_stances_the_stability_service_rejects_are_planned_around(site: Site) -> None:
+    """With a weak snap-fit (T_snap 2 N) some stance on the cantilever's arm would not stand:
+    the fleet rejects it and plans again. Every stance of the played timeline stands, by an
+    exact solve of the structure as built at that moment with the robot's feet as loads."""
+    with connect(site=SITE, endpoint=site.endpoint, timeout_s=120) as client:
+        voxels = client.call(VOXELISE, VoxeliseRequest(structure="cantilever-half"))
+        plan = client.run_job(
+            PLAN,
+            PlanRequest(target=voxels.grid, name="cantilever-half", strategy="search"),
+            timeout_s=300,
+        )
+        entry = SceneStructure(id="c", name="cantilever", blocks=plan.structure.blocks, robots=2)
+        scene = VillageScene(name="weak", structures=[entry])
+        weak = FleetBuildRequest(scene=scene, t_snap_n=2.0, play=False)
+        reply = client.run_job(BUILD, weak, timeout_s=300)
+        unchecked = client.run_job(
+            BUILD, weak.model_copy(update={"check_stances": False}), timeout_s=300
+        )
+        assert reply.stance_rejections >= 1 and unchecked.stance_rejections == 0
+        settings = SolveSettings(t_snap_n=2.0)
+        blocks: list[BlockCells] = []
+        checked = 0
+        for e in sorted(reply.events, key=lambda e: e.time_s):
+            if e.kind == "place":
+                blocks.append(BlockCells(block_id=str(len(blocks)), cells=e.cells))
+            built = {tuple(c) for b in blocks for c in b.cells.tolist()}
+            loads = [
+                Load(cell=(i, j, k - 1), force_n=ROBOT_MASS_KG * GRAVITY_M_PER_S2 / 4)
+                for f in e.stance.feet
+                for i, j, k in f.stripe_cells()
+                if (i, j, k - 1) in built
+            ]
+            if not loads:
+                continue
+            request = AnalyseRequest(
+                structure=StructureInput(blocks=blocks), loads=loads, settings=settings
+            )
+            assert client.call(ANALYSE, request).stable, f"{e.robot} at {e.time_s} s"
+            checked += 1
+    assert checked > 10

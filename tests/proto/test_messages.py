@@ -656,6 +656,7 @@ EXAMPLES: dict[type[Message], Message] = {
         moves=20,
         conflicts=2,
         feed_waits=1,
+        stance_rejections=1,
         reassigned=0,
         sim_time_s=180.0,
         wall_s=0.5,

@@ -1,0 +1,84 @@
+"""Stance checks through the stability service (§7.2-7.3): does the structure carry the robot?
+
+A stance on the structure puts the robot's weight on the top faces of the cells under its feet
+(half of ``ROBOT_MASS_KG`` per foot, a quarter per cell of a 2x1 foot; a foot on the ground or
+on a climb plate puts its share on the ground). The stability service's load map gives each
+walkable top cell's largest admissible point load P_k, and by its convexity rule a load F with
+sum F_k / P_k <= 1 is admissible (``services/stability/loadmap.py``): the stance stands. Where
+the rule does not decide (the sum above 1), the exact force balance with those loads answers.
+One load map per state of the structure, kept while the state lasts.
+
+Pure module: the service passes the two queries in.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from proto.lattice import GRAVITY_M_PER_S2, ROBOT_MASS_KG
+from proto.twin import StanceState
+from services.fleet.simulate import Cell, StanceJudge
+
+LoadMapFn = Callable[
+    [Sequence[tuple[str, tuple[Cell, ...]]]], tuple[NDArray[np.int64], NDArray[np.float64]]
+]
+"""The load map of a state: (cells (n, 3), max_load_n (n,))."""
+
+StandsFn = Callable[[Sequence[tuple[str, tuple[Cell, ...]]], Sequence[tuple[Cell, float]]], bool]
+"""The exact check: does the state stand with these point loads (cell, newtons)?"""
+
+CELLS_PER_FOOT = 2
+
+
+def foot_loads(stance: StanceState, built: set[Cell]) -> list[tuple[Cell, float]]:
+    """The point loads a stance puts on built cells: a quarter of the robot's weight on each
+    cell right under a foot's stripe that the structure holds."""
+    share_n = ROBOT_MASS_KG * GRAVITY_M_PER_S2 / (2 * CELLS_PER_FOOT)
+    loads: list[tuple[Cell, float]] = []
+    for foot in stance.feet:
+        for i, j, k in foot.stripe_cells():
+            under = (i, j, k - 1)
+            if under in built:
+                loads.append((under, share_n))
+    return loads
+
+
+def stability_judge(load_map: LoadMapFn, stands: StandsFn) -> tuple[StanceJudge, dict[str, int]]:
+    """A ``StanceJudge`` over the two queries, and its counters (``by_map``: decided by the
+    load map; ``exact``: exact solves; ``rejected``: stances that do not stand)."""
+    counts = {"by_map": 0, "exact": 0, "rejected": 0}
+    cache: dict[tuple[int, tuple[Cell, ...]], dict[Cell, float]] = {}
+
+    def judge(
+        blocks: Sequence[tuple[str, tuple[Cell, ...]]], stances: Sequence[StanceState]
+    ) -> int | None:
+        key = (len(blocks), blocks[-1][1])
+        if key not in cache:
+            cells, max_load = load_map(blocks)
+            cache.clear()  # one state at a time: the next query is the next state
+            cache[key] = {
+                (int(c[0]), int(c[1]), int(c[2])): float(p)
+                for c, p in zip(cells, max_load, strict=True)
+            }
+        limit = cache[key]
+        built = {c for _, cs in blocks for c in cs}
+        for n, stance in enumerate(stances):
+            loads = foot_loads(stance, built)
+            if not loads:
+                continue
+            if (
+                all(c in limit for c, _ in loads)
+                and sum(f / max(limit[c], 1e-9) for c, f in loads) <= 1.0
+            ):
+                counts["by_map"] += 1
+                continue
+            counts["exact"] += 1
+            if not stands(blocks, loads):
+                counts["rejected"] += 1
+                return n
+        return None
+
+    return judge, counts
