@@ -13,6 +13,7 @@ and compares its parallel time with the slowest of them built alone.
     .venv/bin/python bench/fleet.py --rows simple-bench:2 voxel-cart:4
     .venv/bin/python bench/fleet.py --village cantilever-half:2 simple-bench:2 --copies 2
     .venv/bin/python bench/fleet.py --cube-village 20   # a cube village, placements per wall s
+    .venv/bin/python bench/fleet.py --check-stances     # every stance checked, as the service does
 
 The thesis's target: a 10,000-placement village simulates in under 5 minutes of wall clock.
 """
@@ -24,6 +25,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -32,10 +34,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from bench.planner import cells_of, judge, oracle
 from proto.fleet import Pose, SceneStructure, VillageScene
 from proto.messages import BlockPlacement
+from proto.stability import AnalyseRequest, BlockCells, Load, LoadMapRequest, StructureInput
 from services.fleet.scene import Layout, block_cells, merge_scene
-from services.fleet.simulate import FleetResult, simulate
+from services.fleet.simulate import Cell, FleetResult, StanceJudge, simulate
+from services.fleet.stances import stability_judge
 from services.planner.executors import LocalExecutor
 from services.planner.plan import PlanSettings, plan_target
+from services.stability.handlers import handle_analyse, handle_load_map
 from services.twin.handlers import handle_cycle
 
 THESIS_STEP_ON = {2: "26-37 %", 4: "10 %"}
@@ -78,8 +83,36 @@ def scene_of(entries: Sequence[tuple[str, list[BlockPlacement], int]], copies: i
     return merge_scene(VillageScene(name="bench", structures=structures))
 
 
+JUDGE: list[StanceJudge] = []
+"""The stance check, when ``--check-stances`` asks for it (the stability handlers in-process)."""
+
+
+def stability_in_process() -> StanceJudge:
+    """The fleet service's stance check over the stability service's handlers, in-process."""
+
+    def structure(blocks: Sequence[tuple[str, tuple[Cell, ...]]]) -> StructureInput:
+        cells = [BlockCells(block_id=b, cells=np.asarray(c, dtype=np.int32)) for b, c in blocks]
+        return StructureInput(blocks=cells)
+
+    def load_map(blocks: Sequence[tuple[str, tuple[Cell, ...]]]) -> tuple[Any, Any]:
+        reply = handle_load_map(LoadMapRequest(structure=structure(blocks)))
+        return np.asarray(reply.cells), np.asarray(reply.max_load_n)
+
+    def stands(
+        blocks: Sequence[tuple[str, tuple[Cell, ...]]], loads: Sequence[tuple[Cell, float]]
+    ) -> bool:
+        request = AnalyseRequest(
+            structure=structure(blocks), loads=[Load(cell=c, force_n=f) for c, f in loads]
+        )
+        return bool(handle_analyse(request).stable)
+
+    judge, _ = stability_judge(load_map, stands)
+    return judge
+
+
 def run(layout: Layout, real: bool, sequential: bool) -> FleetResult:
-    return simulate(layout, handle_cycle, real_mode=real, sequential=sequential)
+    judge = JUDGE[0] if JUDGE else None
+    return simulate(layout, handle_cycle, real_mode=real, sequential=sequential, judge=judge)
 
 
 def hms(s: float) -> str:
@@ -159,7 +192,13 @@ def main() -> int:
     )  # fmt: skip
     ap.add_argument("--copies", type=int, default=2, help="copies of each village structure")
     ap.add_argument("--cube-village", type=int, default=10, help="cubes in the rate row (0: off)")
+    ap.add_argument(
+        "--check-stances", action="store_true",
+        help="check every stance with the stability handlers, as the fleet service does",
+    )  # fmt: skip
     args = ap.parse_args()
+    if args.check_stances:
+        JUDGE.append(stability_in_process())
     cache: dict[str, list[BlockPlacement]] = {}
 
     def blocks(name: str) -> list[BlockPlacement]:
