@@ -25,7 +25,6 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -34,10 +33,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from bench.planner import cells_of, judge, oracle
 from proto.fleet import Pose, SceneStructure, VillageScene
 from proto.messages import BlockPlacement
-from proto.stability import AnalyseRequest, BlockCells, Load, LoadMapRequest, StructureInput
+from proto.stability import SolveSettings
 from services.fleet.scene import Layout, block_cells, merge_scene
-from services.fleet.simulate import Cell, FleetResult, StanceJudge, simulate
-from services.fleet.stances import stability_judge
+from services.fleet.simulate import FleetResult, StanceJudge, simulate
+from services.fleet.stances import stability_service_judge
 from services.planner.executors import LocalExecutor
 from services.planner.plan import PlanSettings, plan_target
 from services.stability.handlers import handle_analyse, handle_load_map
@@ -89,25 +88,7 @@ JUDGE: list[StanceJudge] = []
 
 def stability_in_process() -> StanceJudge:
     """The fleet service's stance check over the stability service's handlers, in-process."""
-
-    def structure(blocks: Sequence[tuple[str, tuple[Cell, ...]]]) -> StructureInput:
-        cells = [BlockCells(block_id=b, cells=np.asarray(c, dtype=np.int32)) for b, c in blocks]
-        return StructureInput(blocks=cells)
-
-    def load_map(blocks: Sequence[tuple[str, tuple[Cell, ...]]]) -> tuple[Any, Any]:
-        reply = handle_load_map(LoadMapRequest(structure=structure(blocks)))
-        return np.asarray(reply.cells), np.asarray(reply.max_load_n)
-
-    def stands(
-        blocks: Sequence[tuple[str, tuple[Cell, ...]]], loads: Sequence[tuple[Cell, float]]
-    ) -> bool:
-        request = AnalyseRequest(
-            structure=structure(blocks), loads=[Load(cell=c, force_n=f) for c, f in loads]
-        )
-        return bool(handle_analyse(request).stable)
-
-    judge, _ = stability_judge(load_map, stands)
-    return judge
+    return stability_service_judge(handle_load_map, handle_analyse, SolveSettings())
 
 
 def run(layout: Layout, real: bool, sequential: bool) -> FleetResult:

@@ -11,10 +11,8 @@ to robots whose hardware link is on.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Final
 
-import numpy as np
 import zenoh
 from prometheus_client import Counter, Gauge, Histogram
 
@@ -31,20 +29,11 @@ from proto.fleet import (
     FleetBuildRequest,
 )
 from proto.jobs import ProgressSink
-from proto.stability import (
-    ANALYSE,
-    LOAD_MAP,
-    AnalyseRequest,
-    BlockCells,
-    Load,
-    LoadMapRequest,
-    SolveSettings,
-    StructureInput,
-)
+from proto.stability import ANALYSE, LOAD_MAP, SolveSettings
 from proto.twin import CYCLE, CycleReply, CycleRequest
 from services.fleet.handlers import handle_build, handle_scene
-from services.fleet.simulate import Cell, CyclePlanner, StanceJudge
-from services.fleet.stances import stability_judge
+from services.fleet.simulate import CyclePlanner, StanceJudge
+from services.fleet.stances import stability_service_judge
 
 CYCLE_TIMEOUT_S: Final[float] = 120.0
 """Longest one cycle query to the twin may take (a long carried walk's A* is seconds)."""
@@ -107,36 +96,11 @@ def build(
         if runtime.session is None:
             raise TwinUnavailableError("the fleet is not connected to the bus")
         client = Client(runtime.session, runtime.site, timeout_s=STABILITY_TIMEOUT_S)
-        settings = SolveSettings(t_snap_n=t_snap_n)
-
-        def structure(blocks: Sequence[tuple[str, tuple[Cell, ...]]]) -> StructureInput:
-            return StructureInput(
-                blocks=[
-                    BlockCells(block_id=b, cells=np.asarray(c, dtype=np.int32).reshape(-1, 3))
-                    for b, c in blocks
-                ]
-            )
-
-        def load_map(
-            blocks: Sequence[tuple[str, tuple[Cell, ...]]],
-        ) -> tuple[np.ndarray, np.ndarray]:
-            reply = client.call(
-                LOAD_MAP, LoadMapRequest(structure=structure(blocks), settings=settings)
-            )
-            return np.asarray(reply.cells), np.asarray(reply.max_load_n)
-
-        def stands(
-            blocks: Sequence[tuple[str, tuple[Cell, ...]]], loads: Sequence[tuple[Cell, float]]
-        ) -> bool:
-            request = AnalyseRequest(
-                structure=structure(blocks),
-                loads=[Load(cell=c, force_n=f) for c, f in loads],
-                settings=settings,
-            )
-            return bool(client.call(ANALYSE, request).stable)
-
-        judge, _ = stability_judge(load_map, stands)
-        return judge
+        return stability_service_judge(
+            lambda r: client.call(LOAD_MAP, r),
+            lambda r: client.call(ANALYSE, r),
+            SolveSettings(t_snap_n=t_snap_n),
+        )
 
     def on_placed(copy_id: str, n: int, total: int) -> None:
         placed.labels(structure=copy_id).set(n)

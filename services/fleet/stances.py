@@ -8,7 +8,7 @@ sum F_k / P_k <= 1 is admissible (``services/stability/loadmap.py``): the stance
 the rule does not decide (the sum above 1), the exact force balance with those loads answers.
 One load map per state of the structure, kept while the state lasts.
 
-Pure module: the service passes the two queries in.
+Pure module: the service passes the two queries in (``stability_service_judge``).
 """
 
 from __future__ import annotations
@@ -19,6 +19,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from proto.lattice import GRAVITY_M_PER_S2, ROBOT_MASS_KG
+from proto.stability import (
+    AnalyseReply,
+    AnalyseRequest,
+    BlockCells,
+    Load,
+    LoadMapReply,
+    LoadMapRequest,
+    SolveSettings,
+    StructureInput,
+)
 from proto.twin import StanceState
 from services.fleet.simulate import Cell, StanceJudge
 
@@ -82,3 +92,43 @@ def stability_judge(load_map: LoadMapFn, stands: StandsFn) -> tuple[StanceJudge,
         return None
 
     return judge, counts
+
+
+def structure_input(blocks: Sequence[tuple[str, tuple[Cell, ...]]]) -> StructureInput:
+    """A structure as the stability service takes it: one ``BlockCells`` per block."""
+    return StructureInput(
+        blocks=[
+            BlockCells(block_id=b, cells=np.asarray(c, dtype=np.int32).reshape(-1, 3))
+            for b, c in blocks
+        ]
+    )
+
+
+def stability_service_judge(
+    load_map: Callable[[LoadMapRequest], LoadMapReply],
+    analyse: Callable[[AnalyseRequest], AnalyseReply],
+    settings: SolveSettings,
+) -> StanceJudge:
+    """``stability_judge`` over the stability service's ``load_map`` and ``analyse`` (over the
+    bus in the service, its handlers in-process in the bench)."""
+
+    def mapped(
+        blocks: Sequence[tuple[str, tuple[Cell, ...]]],
+    ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        reply = load_map(LoadMapRequest(structure=structure_input(blocks), settings=settings))
+        return np.asarray(reply.cells, dtype=np.int64), np.asarray(
+            reply.max_load_n, dtype=np.float64
+        )
+
+    def stands(
+        blocks: Sequence[tuple[str, tuple[Cell, ...]]], loads: Sequence[tuple[Cell, float]]
+    ) -> bool:
+        request = AnalyseRequest(
+            structure=structure_input(blocks),
+            loads=[Load(cell=c, force_n=f) for c, f in loads],
+            settings=settings,
+        )
+        return bool(analyse(request).stable)
+
+    judge, _ = stability_judge(mapped, stands)
+    return judge
