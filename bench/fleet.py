@@ -82,17 +82,14 @@ def scene_of(entries: Sequence[tuple[str, list[BlockPlacement], int]], copies: i
     return merge_scene(VillageScene(name="bench", structures=structures))
 
 
-JUDGE: list[StanceJudge] = []
-"""The stance check, when ``--check-stances`` asks for it (the stability handlers in-process)."""
-
-
 def stability_in_process() -> StanceJudge:
     """The fleet service's stance check over the stability service's handlers, in-process."""
     return stability_service_judge(handle_load_map, handle_analyse, SolveSettings())
 
 
-def run(layout: Layout, real: bool, sequential: bool) -> FleetResult:
-    judge = JUDGE[0] if JUDGE else None
+def run(
+    layout: Layout, real: bool, sequential: bool, judge: StanceJudge | None = None
+) -> FleetResult:
     return simulate(layout, handle_cycle, real_mode=real, sequential=sequential, judge=judge)
 
 
@@ -102,12 +99,12 @@ def hms(s: float) -> str:
     return f"{h} h {m:02d} min" if h else f"{m} min {sec:02d} s"
 
 
-def row(label: str, layout: Layout, robots: int) -> None:
+def row(label: str, layout: Layout, robots: int, judge: StanceJudge | None) -> None:
     cells = sum(len(s.cells) for s in layout.structures)
     t0 = time.perf_counter()
-    ideal = run(layout, False, True)
-    step_on = run(layout, True, True)
-    parallel = run(layout, False, False)
+    ideal = run(layout, False, True, judge)
+    step_on = run(layout, True, True, judge)
+    parallel = run(layout, False, False, judge)
     wall = time.perf_counter() - t0
     placed = parallel.placements
     planned = sum(s.placements_planned for s in parallel.structures)
@@ -178,8 +175,7 @@ def main() -> int:
         help="check every stance with the stability handlers, as the fleet service does",
     )  # fmt: skip
     args = ap.parse_args()
-    if args.check_stances:
-        JUDGE.append(stability_in_process())
+    judge = stability_in_process() if args.check_stances else None
     cache: dict[str, list[BlockPlacement]] = {}
 
     def blocks(name: str) -> list[BlockPlacement]:
@@ -195,14 +191,14 @@ def main() -> int:
     print("== fleet builds (Fig. 6.8's three modes; simulated time, 9.0 s per move)")
     header()
     for name, robots in parse(args.rows):
-        row(f"{name} ({robots})", scene_of([(name, blocks(name), robots)], 1), robots)
+        row(f"{name} ({robots})", scene_of([(name, blocks(name), robots)], 1), robots, judge)
     if args.village:
         entries = [(n, blocks(n), r) for n, r in parse(args.village)]
         layout = scene_of(entries, args.copies)
         label = f"village ({len(layout.structures)} structures)"
-        row(label, layout, 0)
-        alone = [run(scene_of([e], 1), False, False).sim_time_s for e in entries]
-        village = run(layout, False, False)
+        row(label, layout, 0, judge)
+        alone = [run(scene_of([e], 1), False, False, judge).sim_time_s for e in entries]
+        village = run(layout, False, False, judge)
         print(
             f"  village in parallel {hms(village.sim_time_s)} against the slowest structure "
             f"alone {hms(max(alone))}; per structure: "

@@ -17,7 +17,7 @@ from deploy.cli_common import (
     run_job_with_bar,
     site_client,
 )
-from deploy.cli_twin import save_build_picture
+from deploy.cli_twin import emit_build
 from deploy.cli_voxel import voxelise_request
 from proto.fleet import (
     BUILD,
@@ -107,13 +107,7 @@ def cmd_build(args: argparse.Namespace) -> None:
             f"plates, {s.moves} moves, done at {s.finish_s / 60.0:.1f} min"
         )
         human += "".join(f"\n    failed: {f}" for f in s.failed[:5])
-    result: dict[str, Any] = json.loads(reply.model_dump_json(exclude={"events"}))
-    result["events"] = len(reply.events)
-    if args.out is not None:
-        picture = save_build_picture(reply, args.out / f"{reply.name}.fleet.png")
-        result["files"] = {"picture": str(picture)}
-        human += f"\n  wrote {picture}"
-    emit(args, result, human)
+    emit_build(args, reply, human, "fleet")
 
 
 def add_commands(subs: Any) -> None:

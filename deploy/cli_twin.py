@@ -228,10 +228,18 @@ def cmd_build(args: argparse.Namespace) -> None:
         f"planned in {reply.planning_wall_s:.1f} s"
     )
     human += "".join(f"\n  failed: {f}" for f in reply.failed[:10])
+    emit_build(args, reply, human, "build")
+
+
+def emit_build(
+    args: argparse.Namespace, reply: BuildReply | FleetBuildReply, human: str, kind: str
+) -> None:
+    """A build's result without its timeline (its length instead), and with ``--out`` its
+    picture, ``{name}.{kind}.png``."""
     result: dict[str, Any] = json.loads(reply.model_dump_json(exclude={"events"}))
     result["events"] = len(reply.events)
     if args.out is not None:
-        picture = save_build_picture(reply, args.out / f"{reply.name}.build.png")
+        picture = save_build_picture(reply, args.out / f"{reply.name}.{kind}.png")
         result["files"] = {"picture": str(picture)}
         human += f"\n  wrote {picture}"
     emit(args, result, human)

@@ -90,10 +90,6 @@ def parse_block_name(name: str) -> BlockName:
     return BlockName(nx, ny, courses, offset, axes, chain)
 
 
-_ROTATED: dict[tuple[str, int], NDArray[np.int64]] = {}
-"""``Block.rotated``'s answers by (name, quarter turns): a name fixes the block's cells."""
-
-
 @dataclass(frozen=True)
 class Block:
     """A catalog block: its name and its cells.
@@ -127,13 +123,7 @@ class Block:
     def rotated(self, quarter_turns: int) -> NDArray[np.int64]:
         """(n_cells, 3) int64 offsets after ``quarter_turns`` yaw turns about +z, re-anchored;
         read-only and computed once per block and turn (the twin asks thousands of times)."""
-        key = (self.name, quarter_turns % 4)
-        out = _ROTATED.get(key)
-        if out is None or len(out) != len(self.offsets):
-            out = rotate_offsets(self.offsets, quarter_turns)
-            out.setflags(write=False)
-            _ROTATED[key] = out
-        return out
+        return _rotated(self.name, quarter_turns % 4)
 
     def orientations(self) -> tuple[NDArray[np.int64], ...]:
         """The four yaw orientations' offsets, in YAW_QUARTER_TURNS order (may repeat)."""
@@ -198,6 +188,14 @@ def _chain(name: str, parsed: BlockName) -> Block:
         parts.append(member.offsets + np.array(shift, dtype=np.int64))
         members.append((member_name, shift))
     return Block(name, _sorted_unique(np.concatenate(parts)), tuple(members))
+
+
+@cache
+def _rotated(name: str, quarter_turns: int) -> NDArray[np.int64]:
+    """``Block.rotated`` once per name and turn (a name fixes the block's cells), read-only."""
+    out = rotate_offsets(block(name).offsets, quarter_turns)
+    out.setflags(write=False)
+    return out
 
 
 @cache

@@ -29,6 +29,9 @@ PITCH_M: Final[float] = 0.075
 """Lattice pitch a (Table A.2): 75 mm, the only supported pitch."""
 
 HALF_PITCH_M: Final[float] = PITCH_M / 2.0
+
+HALF_VOXELS_PER_VOXEL: Final[int] = 2
+"""Heights are counted in half-voxels (``HALF_PITCH_M``): a full voxel is two."""
 """Half a cell, h in Table A.2; the unit of elevator and stance heights."""
 
 DENSITY_KG_PER_M3: Final[float] = 137.0

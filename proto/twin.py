@@ -13,6 +13,7 @@ from typing import Final, Literal
 
 from pydantic import Field
 
+from proto.lattice import HALF_VOXELS_PER_VOXEL
 from proto.messages import Array, BlockPlacement, Empty, Message, Vec3
 from proto.procedures import JobProcedure, Procedure
 
@@ -130,7 +131,7 @@ class FootState(Message):
     def stripe_cells(self) -> tuple[tuple[int, int, int], tuple[int, int, int]]:
         """The two cells (i, j, k) the sole rests in: k the layer at the sole's height."""
         lx, ly = LEFT_OF_HEADING[self.yaw_quarter_turns]
-        k = self.h_half_voxels // 2
+        k = self.h_half_voxels // HALF_VOXELS_PER_VOXEL
         return ((self.i, self.j, k), (self.i + lx, self.j + ly, k))
 
 

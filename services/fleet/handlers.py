@@ -128,7 +128,7 @@ def handle_build(
     progress: ProgressFn,
     on_placed: OnPlaced | None = None,
     judge: StanceJudge | None = None,
-) -> tuple[Layout, FleetBuildReply]:
+) -> FleetBuildReply:
     """Lay the scene out and simulate its build, each cycle planned by ``planner`` and, when
     the request asks, each stance checked by ``judge``."""
     layout = layout_of(request)
@@ -155,4 +155,4 @@ def handle_build(
         sequential=request.sequential,
         judge=judge if request.check_stances else None,
     )
-    return layout, reply_of(layout, result)
+    return reply_of(layout, result)

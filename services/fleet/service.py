@@ -108,7 +108,7 @@ def build(
 
     def build_job(request: FleetBuildRequest, sink: ProgressSink) -> FleetBuildReply:
         judge = stability(request.t_snap_n) if request.check_stances else None
-        layout, reply = handle_build(request, twin_planner(), sink, on_placed, judge)
+        reply = handle_build(request, twin_planner(), sink, on_placed, judge)
         conflicts.inc(reply.conflicts)
         for s in reply.structures:
             placed.labels(structure=s.copy_id).set(s.placed)
@@ -122,7 +122,6 @@ def build(
                     session.put(key, codec.encode(event), encoding=encoding)
             except zenoh.ZError:  # a closing session must not fail the stored result
                 pass
-        del layout
         return reply
 
     runtime.serve(SCENE, handle_scene)

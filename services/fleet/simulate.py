@@ -49,12 +49,13 @@ from typing import Final
 
 import numpy as np
 
-from proto.catalog import member_placements, placement_cells
+from proto.catalog import member_placements
 from proto.fleet import robot_id
+from proto.lattice import HALF_VOXELS_PER_VOXEL
 from proto.messages import BlockPlacement
 from proto.twin import CycleReply, CycleRequest, FootState, StanceState
 from services.fleet.partition import PAD_CELLS, Stripe, gated_waves, partition, stock_stripes
-from services.fleet.scene import Layout, PlacedStructure
+from services.fleet.scene import Layout, PlacedStructure, block_cells
 
 CyclePlanner = Callable[[CycleRequest], CycleReply]
 """The twin's ``cycle`` procedure (over the bus in the service)."""
@@ -84,8 +85,6 @@ and a climbing body reach a cell beyond the stripes they stand on."""
 WORLD_MARGIN_CELLS: Final[int] = PAD_CELLS + 2
 """Cells around a structure's footprint whose built cells the twin is sent (its pads and the
 lanes around them; structures stand ``scene.SITE_GAP_CELLS`` apart)."""
-
-HALF_VOXELS_PER_VOXEL: Final[int] = 2
 
 
 def pad_stance(stripe: Stripe, h_half_voxels: int = 0) -> StanceState:
@@ -239,7 +238,7 @@ def touching_earlier(units: Sequence[BlockPlacement]) -> list[set[int]]:
     own grown by one cell: below it, under its overhang, above its seat, or beside it (a
     lateral snap-fit it may lean on). Robots keep the certified order between such pairs and
     only reorder blocks that do not touch."""
-    cols = [{(c[0], c[1]) for c in _unit_cells(b)} for b in units]
+    cols = [{(int(c[0]), int(c[1])) for c in block_cells(b)} for b in units]
     owner: dict[Column, list[int]] = {}
     for u, cs in enumerate(cols):
         for c in cs:
@@ -253,13 +252,6 @@ def touching_earlier(units: Sequence[BlockPlacement]) -> list[set[int]]:
 
 def _meet(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> bool:
     return a[0] <= b[2] and b[0] <= a[2] and a[1] <= b[3] and b[1] <= a[3]
-
-
-def _unit_cells(b: BlockPlacement) -> list[Cell]:
-    return [
-        (int(i), int(j), int(k))
-        for i, j, k in placement_cells(b.block, b.yaw_quarter_turns, b.anchor)
-    ]
 
 
 class _Sim:
@@ -346,7 +338,7 @@ class _Sim:
             home=home,
             block=block,
             support=support,
-            real_mode=rob.real_mode and not support,
+            real_mode=rob.real_mode,
         )
 
     # -- scheduling ---------------------------------------------------------------------
@@ -575,7 +567,7 @@ class _Sim:
             queue = copy.waves[copy.tier][rob.index]
             u = queue.popleft()
             b = copy.units[u]
-            raised = self.raise_pad(rob, max(c[2] for c in _unit_cells(b)))
+            raised = self.raise_pad(rob, int(block_cells(b)[:, 2].max()))
             done = self.run_cycle(rob, b, u) if raised else raised
             if done is None:  # it would start after the robot drops out
                 queue.appendleft(u)

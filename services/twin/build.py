@@ -37,6 +37,7 @@ from dataclasses import dataclass, replace
 from typing import Final, Literal
 
 from proto.catalog import block as catalog_block
+from proto.lattice import HALF_VOXELS_PER_VOXEL
 from proto.messages import BlockPlacement
 from services.twin.locomotion import NOMINAL_MOVE_S
 from services.twin.placement import (
@@ -50,7 +51,6 @@ from services.twin.stagger import Cell, auto_order, cells_of, expand_chains, sta
 from services.twin.stance import Goal, PlanSettings, Step, plan
 from services.twin.timeline import BuildResult, Event, EventKind, FailedBlock, Placement
 from services.twin.world import (
-    HALF_VOXELS_PER_VOXEL,
     STANCE_HEADROOM_HALF_VOXELS,
     Foot,
     Stance,
@@ -368,7 +368,7 @@ class _Executor:
         target_home = home or rob.pickup
         planned = plan_cycle(
             self.world_for(rob.rid), rob.stance, target_home, name, cells, orientation,
-            support=idx is None, real_mode=rob.real_mode and idx is not None, settings=self.s,
+            support=idx is None, real_mode=rob.real_mode, settings=self.s,
         )  # fmt: skip
         if isinstance(planned, str):
             self.failed.append(FailedBlock(idx, name, rob.rid, planned))

@@ -44,7 +44,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from proto.catalog import block as catalog_block
-from proto.lattice import HALF_PITCH_M, PITCH_M
+from proto.lattice import HALF_PITCH_M, HALF_VOXELS_PER_VOXEL, PITCH_M
 from services.twin.families import (
     DROP_HEIGHTS_VOXELS,
     FAMILIES,
@@ -76,7 +76,7 @@ from services.twin.stance import (
     plan,
     successor,
 )
-from services.twin.world import FORWARD, HALF_VOXELS_PER_VOXEL, N_HEADINGS, Foot, Stance, World
+from services.twin.world import FORWARD, N_HEADINGS, Foot, Stance, World
 
 Reason = Literal["stance", "parity", "out of reach", "ik", "collision", "unsupported"]
 """Why a family fails: not a resting stance; the wrong foot is free; no such drop height (or a

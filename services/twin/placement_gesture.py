@@ -35,12 +35,11 @@ from dataclasses import dataclass
 from typing import Final
 
 from proto.catalog import block as catalog_block
-from proto.lattice import HALF_PITCH_M
+from proto.lattice import HALF_PITCH_M, HALF_VOXELS_PER_VOXEL
 from services.twin.dimensions import FOOT_HEIGHT_M
 from services.twin.families import CARRY_LATCH_BEHIND_CELLS, QUARTER_TURNS, Family
 from services.twin.world import (
     FORWARD,
-    HALF_VOXELS_PER_VOXEL,
     LEFT,
     N_HEADINGS,
     STANCE_HEADROOM_HALF_VOXELS,

@@ -35,6 +35,7 @@ from typing import Final
 import numpy as np
 from numpy.typing import NDArray
 
+from proto.lattice import HALF_VOXELS_PER_VOXEL
 from proto.twin import LEFT_OF_HEADING
 
 Slab = tuple[int, int, int]
@@ -45,9 +46,6 @@ Column = tuple[int, int]
 
 FootKey = tuple[int, int, int, int]
 """A foot stripe named uniquely: (i, j, h, yaw) of its spelling with yaw 0 or 1."""
-
-HALF_VOXELS_PER_VOXEL: Final[int] = 2
-"""Heights are stored as integer half-voxels (§4.3: the lattice has full and half voxels)."""
 
 STANCE_HEADROOM_HALF_VOXELS: Final[int] = 4
 """Clear height above each stripe cell for a legal stance: two voxels (§4.4, "clear headroom");
