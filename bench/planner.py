@@ -130,9 +130,11 @@ def row(name: str, strategy: str, seed: int | None, out: PlanOutcome, wall_s: fl
         "on_target": sum(f.on_target for f in funnel),
         "legal_median": float(np.median(counts)) if counts else 0.0,
         "legal_p90": float(np.percentile(counts, 90)) if counts else 0.0,
-        "env_steps": sum(p.env_steps for p in unique),
-        "train_s": sum(p.train_s for p in unique),
-        "nodes": sum(p.nodes for p in unique),
+        "windows": len({p.window for p in dec.patches}),
+        "solves": len(out.solves),
+        "env_steps": sum(p.env_steps for p in out.solves),
+        "train_s": sum(p.train_s for p in out.solves),
+        "nodes": sum(p.nodes for p in out.solves),
         "plan_s": out.plan_s,
         "certify_s": out.certify_s,
         "wall_s": wall_s,
@@ -142,15 +144,15 @@ def row(name: str, strategy: str, seed: int | None, out: PlanOutcome, wall_s: fl
         "unstable_voxels": out.unstable_voxels,
         "blocks": len(out.steps),
         "stagger_fraction": out.stagger_fraction,
-        "patch_steps": [p.env_steps for p in unique],
+        "patch_steps": [p.env_steps for p in out.solves],
         "patch_stops": [p.stop for p in unique],
-        "patch_s": [p.solve_s for p in unique],
+        "patch_s": [p.solve_s for p in out.solves],
     }
 
 
 def print_table(rows: list[dict]) -> None:
     head = (
-        f"{'structure':16} {'strat':6} {'seed':>4} {'vox':>5} {'patch':>5} {'uniq':>4} "
+        f"{'structure':16} {'strat':6} {'seed':>4} {'vox':>5} {'win':>3} {'patch':>5} {'uniq':>4} "
         f"{'on_tgt':>6} {'leg50':>5} {'leg90':>5} {'steps':>6} {'train_s':>7} {'wall_s':>7} "
         f"{'cover':>6} {'unst':>4} {'ok':>3} {'blocks':>6} {'stag':>5}"
     )
@@ -158,7 +160,8 @@ def print_table(rows: list[dict]) -> None:
     for r in rows:
         print(
             f"{r['structure']:16} {r['strategy']:6} {'' if r['seed'] is None else r['seed']:>4} "
-            f"{r['voxels']:>5} {r['patches']:>5} {r['unique']:>4} {r['on_target']:>6} "
+            f"{r['voxels']:>5} {r['windows']:>3} {r['patches']:>5} {r['unique']:>4} "
+            f"{r['on_target']:>6} "
             f"{r['legal_median']:>5.0f} {r['legal_p90']:>5.0f} {r['env_steps']:>6} "
             f"{r['train_s']:>7.1f} {r['wall_s']:>7.1f} {r['coverage']:>6.3f} "
             f"{r['unstable_voxels']:>4} {'yes' if r['buildable'] else 'NO':>3} {r['blocks']:>6} "

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import threading
 import traceback
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -84,20 +85,25 @@ def _error_text(exc: BaseException) -> str:
 
 
 class LocalExecutor:
-    """Tasks on a pool of ``max_workers`` spawned processes (created on first use)."""
+    """Tasks on a pool of ``max_workers`` spawned processes (created on first use).
+
+    ``map`` may be called from several threads at once (plans of several targets sharing one
+    pool); their tasks queue on the same workers."""
 
     def __init__(self, max_workers: int = 1) -> None:
         if max_workers < 1:
             raise ValueError("max_workers must be at least 1")
         self.max_workers = max_workers
         self._pool: ProcessPoolExecutor | None = None
+        self._lock = threading.Lock()
 
     def _ensure_pool(self) -> ProcessPoolExecutor:
-        if self._pool is None:
-            self._pool = ProcessPoolExecutor(
-                self.max_workers, mp_context=multiprocessing.get_context("spawn")
-            )
-        return self._pool
+        with self._lock:
+            if self._pool is None:
+                self._pool = ProcessPoolExecutor(
+                    self.max_workers, mp_context=multiprocessing.get_context("spawn")
+                )
+            return self._pool
 
     def map(self, tasks: Sequence[PatchTask], on_done: OnDone | None = None) -> list[PatchResult]:
         results: list[PatchResult | None] = [None] * len(tasks)
@@ -131,14 +137,16 @@ class LocalExecutor:
         return [r for r in results if r is not None]
 
     def _reset(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
-            self._pool = None
+        with self._lock:
+            if self._pool is not None:
+                self._pool.shutdown(wait=False, cancel_futures=True)
+                self._pool = None
 
     def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=True)
-            self._pool = None
+        with self._lock:
+            pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.shutdown(wait=True)
 
     def __enter__(self) -> LocalExecutor:
         return self

@@ -138,7 +138,6 @@ def plan_reply(request: PlanRequest, outcome: PlanOutcome, models: list[str]) ->
                 legal_p90=_percentile(counts, 90),
             )
         )
-    unique = [outcome.plans[u] for u in outcome.decomposition.unique_ids if u in outcome.plans]
     counts = outcome.legal_counts()
     blocks = [
         BlockPlacement(block=s.block_name, yaw_quarter_turns=s.yaw, anchor=s.anchor)
@@ -167,8 +166,8 @@ def plan_reply(request: PlanRequest, outcome: PlanOutcome, models: list[str]) ->
         patches=patches,
         unique_patches=len(outcome.decomposition.unique_ids),
         symmetry=[f"{pl.axis}={pl.position_cells:g}" for pl in outcome.decomposition.planes],
-        env_steps=sum(p.env_steps for p in unique),
-        train_s=sum(p.train_s for p in unique),
+        env_steps=sum(p.env_steps for p in outcome.solves),
+        train_s=sum(p.train_s for p in outcome.solves),
         plan_s=outcome.plan_s,
         certify_s=outcome.certify_s,
         legal_median=_percentile(counts, 50),

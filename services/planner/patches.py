@@ -24,6 +24,18 @@ most ``SYMMETRY_SLACK_CELLS`` more than the best free one (the half is solved an
 mirrored, so the two halves' patches are mirror images and one is reconstructed from the other).
 x is split first into slabs, then each slab in y, so patches need not form a regular grid.
 
+Inside a patch, a vertical repeat (Appendix C.4: "a vertical repeat period, requiring at least
+two repeats, so that a column can be trained once and stacked") is cut out too when ``plan``
+asks (``decompose(..., repeats=True)``) and the patch holds more than ``REPEAT_MIN_VOXELS``: a
+run of at least ``2 x REPEAT_PERIOD`` identical layers is cut every ``REPEAT_PERIOD`` layers
+into bands, each a workspace whose floor is the finished layer below, and never under a layer
+that overhangs the one below it. The bands of one run after its first are byte-identical, so
+one is planned and the rest are reconstructed from it. A band keeps every block that fits
+inside its own layers (a two-course stagger does, with the period of two); a block that would
+straddle a cut is given up, and where a band cannot be planned without one, ``plan`` plans
+that band's window whole (``whole``). The stitched whole is re-checked by the buildability
+checker like any other order.
+
 Patches whose local target (required + allowed + floor) is byte-identical collapse to one
 representative; one whose arrays mirrored in x and/or y (within its own extent) equal a
 representative's is reconstructed from it by ``reconstruct``. Mirroring is an isometry of the
@@ -53,6 +65,15 @@ from services.planner.tasks import PatchPlan
 PATCH_CELLS: Final[int] = WORKSPACE_CELLS
 """Cells along each side of a patch: the planner's 16^3 workspace (§3.3.4)."""
 
+REPEAT_MIN_VOXELS: Final[int] = 512
+"""A patch with at most this many required cells, twice Table B.1's 256-voxel reference, is
+planned as one window (§6.2.1: "the smallest targets are done as a single window"); only a
+larger one is cut into repeat bands."""
+
+REPEAT_PERIOD: Final[int] = 2
+"""Layers of one vertical repeat band: the two courses of a staggered bond, so a band holds
+the two-course blocks of Table D.2 whole."""
+
 
 @dataclass(frozen=True)
 class Patch:
@@ -74,6 +95,7 @@ class Patch:
     floor: NDArray[np.bool_]
     representative: int
     mirror: tuple[bool, bool]
+    window: int
 
     @property
     def n_required(self) -> int:
@@ -178,11 +200,46 @@ _MIRRORS: Final[tuple[tuple[bool, bool], ...]] = (
 )
 
 
-def decompose(cells: NDArray[np.int64], scaffold: NDArray[np.int64] | None = None) -> Decomposition:
+def repeat_bands(required: NDArray[np.bool_], allowed: NDArray[np.bool_]) -> list[tuple[int, int]]:
+    """The layer bands [z0, z1) of one patch's (nx, ny, nz) arrays (module doc).
+
+    A run of at least two repeats of REPEAT_PERIOD identical layers (required and allowed) is
+    cut every REPEAT_PERIOD layers inside it, and at its start where its layer stands wholly on
+    the layer below. A cut is never made under a layer that overhangs the one below it (a roof
+    on its posts, a lintel over an opening): the blocks that tie an overhang to the courses
+    under it must stay in one band. The bands cover 0..nz."""
+    nz = required.shape[2]
+    layers = [(required[:, :, z], allowed[:, :, z]) for z in range(nz)]
+    keys = [r.tobytes() + a.tobytes() for r, a in layers]
+    cuts = {0, nz}
+    start = 0
+    for z in range(1, nz + 1):
+        if z < nz and keys[z] == keys[start]:
+            continue
+        length = z - start
+        if length >= 2 * REPEAT_PERIOD:
+            cuts.update(range(start + REPEAT_PERIOD, z, REPEAT_PERIOD))
+            if start > 0:
+                (r, a), (r_below, a_below) = layers[start], layers[start - 1]
+                if not (r & ~r_below).any() and not (a & ~a_below).any():
+                    cuts.add(start)
+        start = z
+    return list(itertools.pairwise(sorted(cuts)))
+
+
+def decompose(
+    cells: NDArray[np.int64],
+    scaffold: NDArray[np.int64] | None = None,
+    repeats: bool = False,
+    whole: frozenset[int] = frozenset(),
+) -> Decomposition:
     """Split a target into bottom-aligned patches of at most PATCH_CELLS^3 (Algorithm 4).
 
     cells: (n, 3) int global required cells, non-negative, z = 0 the ground. scaffold: (m, 3)
-    optional cells a block may also occupy (§3.4).
+    optional cells a block may also occupy (§3.4). repeats: also cut each patch's vertical
+    repeats into bands (``repeat_bands``), as ``plan`` does; False gives the 16^3 windows alone.
+    whole: windows to leave uncut even so (``plan`` plans a window whole where a band of it
+    could not be planned).
     """
     req_cells = _check_cells(cells, "cells")
     none = np.zeros((0, 3), dtype=np.int64)
@@ -200,6 +257,7 @@ def decompose(cells: NDArray[np.int64], scaffold: NDArray[np.int64] | None = Non
     chunks: list[ChunkCuts] = []
     cost = 0.0
     W = PATCH_CELLS
+    window = -1
     for z0 in range(0, nz, W):
         z1 = min(z0 + W, nz)
         # each chunk's cuts fit its own layers (the walls below a roof need not be cut where
@@ -218,34 +276,61 @@ def decompose(cells: NDArray[np.int64], scaffold: NDArray[np.int64] | None = Non
                 a_sub = allowed[x0:x1, y0:y1, z0:z1]
                 if not a_sub.any():
                     continue
-                req = np.zeros((W, W, W), dtype=bool)
-                alw = np.zeros((W, W, W), dtype=bool)
-                req[: x1 - x0, : y1 - y0, : z1 - z0] = required[x0:x1, y0:y1, z0:z1]
-                alw[: x1 - x0, : y1 - y0, : z1 - z0] = a_sub
-                if z0 == 0:
-                    floor = np.ones((W, W), dtype=bool)
-                else:
-                    floor = np.zeros((W, W), dtype=bool)
-                    floor[: x1 - x0, : y1 - y0] = required[x0:x1, y0:y1, z0 - 1]
-                pid = len(patches)
-                ext = (x1 - x0, y1 - y0)
-                rep, mirror = pid, (False, False)
-                for m in _MIRRORS:
-                    k = _key(
-                        _mirror_local(req, ext, m),
-                        _mirror_local(alw, ext, m),
-                        _mirror_local(floor, ext, m),
+                window += 1
+                r_sub = required[x0:x1, y0:y1, z0:z1]
+                uncut = not repeats or window in whole or int(r_sub.sum()) <= REPEAT_MIN_VOXELS
+                bands = [(0, z1 - z0)] if uncut else repeat_bands(r_sub, a_sub)
+                for b0, b1 in bands:
+                    if not a_sub[:, :, b0:b1].any():
+                        continue
+                    patches.append(
+                        _patch(
+                            len(patches),
+                            (x0, y0, z0 + b0),
+                            r_sub[:, :, b0:b1],
+                            a_sub[:, :, b0:b1],
+                            required[x0:x1, y0:y1, z0 + b0 - 1] if z0 + b0 > 0 else None,
+                            keys_of,
+                            window,
+                        )
                     )
-                    if k in keys_of:
-                        rep, mirror = keys_of[k], m
-                        break
-                if rep == pid:
-                    keys_of[_key(req, alw, floor)] = pid
-                patches.append(
-                    Patch(pid, (x0, y0, z0), (*ext, z1 - z0), req, alw, floor, rep, mirror)
-                )
     unique = tuple(p.patch_id for p in patches if p.unique)
     return Decomposition(tuple(patches), unique, planes, tuple(chunks), cost)
+
+
+def _patch(
+    pid: int,
+    offset: tuple[int, int, int],
+    req_sub: NDArray[np.bool_],
+    alw_sub: NDArray[np.bool_],
+    below: NDArray[np.bool_] | None,
+    keys_of: dict[bytes, int],
+    window: int,
+) -> Patch:
+    """One patch from its (nx, ny, nz) arrays and the required layer under it (None: the
+    ground), made the mirror image of an earlier byte-identical one where there is one."""
+    W = PATCH_CELLS
+    nx, ny, nz = req_sub.shape
+    req = np.zeros((W, W, W), dtype=bool)
+    alw = np.zeros((W, W, W), dtype=bool)
+    req[:nx, :ny, :nz] = req_sub
+    alw[:nx, :ny, :nz] = alw_sub
+    if below is None:
+        floor = np.ones((W, W), dtype=bool)
+    else:
+        floor = np.zeros((W, W), dtype=bool)
+        floor[:nx, :ny] = below
+    ext = (nx, ny)
+    rep, mirror = pid, (False, False)
+    for m in _MIRRORS:
+        mirrored = (_mirror_local(a, ext, m) for a in (req, alw, floor))
+        k = _key(*mirrored)
+        if k in keys_of:
+            rep, mirror = keys_of[k], m
+            break
+    if rep == pid:
+        keys_of[_key(req, alw, floor)] = pid
+    return Patch(pid, offset, (nx, ny, nz), req, alw, floor, rep, mirror, window)
 
 
 # --- reuse and stitching ----------------------------------------------------------------------
@@ -323,10 +408,10 @@ def patch_plans(
 def stitch(decomposition: Decomposition, plans: Mapping[int, PatchPlan]) -> list[GlobalStep]:
     """One global build order from the patch plans (missing ones reconstructed).
 
-    Lower z chunks first; within a chunk the patches' placements are interleaved by the
-    placement's lowest global layer (its running maximum along the patch's own sequence, so
-    each patch's order is kept exactly), ties by patch order, so the build rises course by
-    course across the whole chunk.
+    Lower z chunks first; within a chunk the patches' placements (a patch's repeat bands
+    included) are interleaved by the placement's lowest global layer (its running maximum
+    along the patch's own sequence, so each patch's order is kept exactly), ties by patch
+    order, so the build rises course by course across the whole chunk.
     """
     full = patch_plans(decomposition, plans)
     items: list[tuple[int, int, int, int, GlobalStep]] = []
@@ -342,7 +427,7 @@ def stitch(decomposition: Decomposition, plans: Mapping[int, PatchPlan]) -> list
             ga = np.asarray(a) + off
             anchor = (int(ga[0]), int(ga[1]), int(ga[2]))
             step = GlobalStep(PLANNER_BLOCK_NAMES[int(b)], int(q), anchor, g, p.patch_id, k)
-            items.append((p.offset[2], running, p.patch_id, k, step))
+            items.append((p.offset[2] // PATCH_CELLS, running, p.patch_id, k, step))
     items.sort(key=lambda t: t[:4])
     return [t[4] for t in items]
 

@@ -33,6 +33,7 @@ from services.planner.executors import Executor, PatchResult
 from services.planner.patches import (
     Decomposition,
     GlobalStep,
+    Patch,
     decompose,
     mirror_cells,
     patch_plans,
@@ -73,6 +74,9 @@ class PlanSettings:
     certify: bool = True
     repair_rounds: int = REPAIR_ROUNDS
     """Times a patch may be planned again without a placement whose prefix did not stand."""
+    repeats: bool = True
+    """Cut each patch's vertical repeats into bands planned once and stacked (Appendix C.4;
+    ``patches.repeat_bands``); False plans the 16^3 windows whole."""
 
 
 @dataclass
@@ -92,6 +96,14 @@ class PlanOutcome:
     prefix stands or the first failure is geometric)."""
     plan_s: float
     certify_s: float
+    solves: list[PatchPlan] = field(default_factory=list)
+    """Every patch plan the executor returned, in order: each pass's and each repair round's,
+    so a plan's cost (env steps, training seconds) counts the work it threw away too."""
+
+    @property
+    def complete(self) -> bool:
+        """Full coverage, and every prefix stands where it was certified."""
+        return self.coverage >= 1.0 and (self.report is None or self.report.buildable)
 
     @property
     def stagger_fraction(self) -> float:
@@ -148,8 +160,44 @@ def plan_target(
             progress(stage, fraction, message)
 
     cells = np.asarray(cells, dtype=np.int64).reshape(-1, 3)
+    # plans by patch content (required, allowed, floor): a pass that plans some windows whole
+    # keeps every band it already has
+    known: dict[bytes, PatchResult] = {}
+    solves: list[PatchPlan] = []
+    whole: frozenset[int] = frozenset()
+    while True:
+        outcome, stuck = _plan_pass(
+            cells, scaffold, settings, executor, oracle, judge, say, whole, known, solves, t0
+        )
+        if not settings.repeats or outcome.complete or stuck <= whole:
+            break
+        whole |= stuck
+        say("merge", 0.05, f"windows {sorted(stuck)} planned whole: a band of each did not plan")
+    say("done", 1.0, f"coverage {outcome.coverage:.3f}")
+    return outcome
+
+
+def _content(p: Patch) -> bytes:
+    return p.required.tobytes() + p.allowed.tobytes() + p.floor.tobytes()
+
+
+def _plan_pass(
+    cells: NDArray[np.int64],
+    scaffold: NDArray[np.int64] | None,
+    settings: PlanSettings,
+    executor: Executor,
+    oracle: CertifyOracle | None,
+    judge: StateOracle | None,
+    say: ProgressFn,
+    whole: frozenset[int],
+    known: dict[bytes, PatchResult],
+    solves: list[PatchPlan],
+    t0: float,
+) -> tuple[PlanOutcome, frozenset[int]]:
+    """One decomposition planned, stitched and certified (module doc), and the windows whose
+    bands did not all plan or whose physics repair ran out (to plan whole next)."""
     say("decompose", 0.0, f"{len(cells)} voxels")
-    dec = decompose(cells, scaffold)
+    dec = decompose(cells, scaffold, repeats=settings.repeats, whole=whole)
     tasks = _tasks(dec, settings)
     say("solve", 0.05, f"{len(dec.patches)} patches, {len(tasks)} unique")
     done: list[int] = []
@@ -162,10 +210,23 @@ def plan_target(
             f"patch {result.patch_id}: coverage {result.coverage:.2f} ({result.stop})",
         )
 
-    results = {r.patch_id: r for r in executor.map(tasks, on_done)}
+    results: dict[int, PatchResult] = {}
+    todo = []
+    for t in tasks:
+        hit = known.get(_content(dec.patch(t.patch_id)))
+        if hit is None:
+            todo.append(t)
+        else:
+            results[t.patch_id] = dataclasses.replace(hit, patch_id=t.patch_id)
+    for r in executor.map(todo, on_done):
+        results[r.patch_id] = r
+        known[_content(dec.patch(r.patch_id))] = r
+        if isinstance(r, PatchPlan):
+            solves.append(r)
     required = {tuple(c) for c in cells.tolist()}
     plan_s = certify_s = 0.0
     banned: dict[int, list[NDArray[np.int64]]] = {}
+    exhausted: set[int] = set()
     for round_ in range(settings.repair_rounds + 1):
         solved = {pid: r for pid, r in results.items() if isinstance(r, PatchPlan)}
         # a patch whose task failed outright leaves the patches that mirror it unplanned too
@@ -189,12 +250,15 @@ def plan_target(
         certify_s += time.perf_counter() - t1
         failing = set(report.failing_block_ids) if report.cause == "unstable" else set()
         unstable = sum(len(s.cells) for k, s in enumerate(steps) if ids[k] in failing)
-        if report.buildable or report.cause != "unstable" or round_ == settings.repair_rounds:
+        if report.buildable or report.cause != "unstable":
+            break
+        bad = steps[int(report.first_failing_step or 0)]
+        patch = dec.patch(bad.patch_id)
+        if round_ == settings.repair_rounds:
+            exhausted.add(patch.window)
             break
         # physics in the loop: the placement whose prefix does not stand is taken out of its
         # patch's table, and that patch is planned again (mirrors follow their representative)
-        bad = steps[int(report.first_failing_step or 0)]
-        patch = dec.patch(bad.patch_id)
         rep = dec.patch(patch.representative)
         local = bad.cells - np.asarray(patch.offset, dtype=np.int64)
         banned.setdefault(rep.patch_id, []).append(
@@ -208,8 +272,19 @@ def plan_target(
         ]
         for r in executor.map(retry):
             results[r.patch_id] = r
-    say("done", 1.0, f"coverage {coverage:.3f}")
-    return PlanOutcome(
+            if isinstance(r, PatchPlan):
+                solves.append(r)
+    # a band that does not plan (or plans only into an order that does not stand) may plan
+    # inside its whole window, where blocks may cross the band's cuts
+    incomplete = {
+        dec.patch(pid).window
+        for pid, r in results.items()
+        if not (isinstance(r, PatchPlan) and r.complete)
+    }
+    windows = [p.window for p in dec.patches]
+    band_windows = {w for w in windows if windows.count(w) > 1}
+    stuck = frozenset((incomplete | exhausted) & band_windows)
+    outcome = PlanOutcome(
         steps=steps,
         decomposition=dec,
         results=results,
@@ -221,7 +296,9 @@ def plan_target(
         unstable_voxels=unstable,
         plan_s=plan_s,
         certify_s=certify_s,
+        solves=solves,
     )
+    return outcome, stuck
 
 
 def _only_solved(dec: Decomposition, solved: dict[int, PatchPlan]) -> Decomposition:

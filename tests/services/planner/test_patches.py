@@ -3,6 +3,8 @@ patches buildable, dedupe, the catalog's mirror closure, mirrored plans and the 
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from numpy.typing import NDArray
@@ -10,6 +12,7 @@ from numpy.typing import NDArray
 from proto.catalog import PLANNER_BLOCK_NAMES, block
 from services.planner.patches import (
     PATCH_CELLS,
+    REPEAT_MIN_VOXELS,
     Decomposition,
     SymmetryPlane,
     decompose,
@@ -17,6 +20,7 @@ from services.planner.patches import (
     mirror_cells,
     plan_cells,
     reconstruct,
+    repeat_bands,
     stitch,
 )
 from services.planner.state import BuildState, workspace
@@ -61,7 +65,7 @@ def window_wall(length: int = 64, height: int = 6) -> NDArray[np.int64]:
     return cells_of(g)
 
 
-def check_invariants(target: NDArray[np.int64], d: Decomposition) -> None:
+def check_invariants(target: NDArray[np.int64], d: Decomposition, banded: bool = False) -> None:
     # every cell in exactly one patch
     got = global_cells(d)
     assert len(got) == len(target)
@@ -75,7 +79,7 @@ def check_invariants(target: NDArray[np.int64], d: Decomposition) -> None:
         assert max(p.extent) <= PATCH_CELLS
         assert not p.allowed[nx:].any() and not p.allowed[:, ny:].any()
         assert not p.allowed[:, :, nz:].any()
-        assert p.offset[2] % PATCH_CELLS == 0  # bottom-aligned
+        assert banded or p.offset[2] % PATCH_CELLS == 0  # bottom-aligned
         x0, y0, z0 = p.offset
         if z0 == 0:
             assert p.floor.all()
@@ -84,6 +88,12 @@ def check_invariants(target: NDArray[np.int64], d: Decomposition) -> None:
             expect[:nx, :ny] = grid[x0 : x0 + nx, y0 : y0 + ny, z0 - 1]
             assert np.array_equal(p.floor, expect)
     assert set(d.unique_ids) == {p.representative for p in d.patches}
+    # a window's bands stack from its bottom-aligned base, layer after layer
+    for w in {p.window for p in d.patches}:
+        bands = sorted((p.offset[2], p.extent[2]) for p in d.patches if p.window == w)
+        assert bands[0][0] % PATCH_CELLS == 0
+        for (z0, nz), (z1, _) in itertools.pairwise(bands):
+            assert z1 == z0 + nz
 
 
 def solve(d: Decomposition) -> dict[int, PatchPlan]:
@@ -228,3 +238,69 @@ def test_stitch_keeps_patch_order_and_rises_course_by_course() -> None:
     for s in steps:
         assert s.block_name in PLANNER_BLOCK_NAMES
         np.testing.assert_array_equal(s.cells.min(axis=0), np.asarray(s.anchor))
+
+
+# --- vertical repeat bands (Appendix C.4) -------------------------------------------------------
+
+
+def _layers(pattern: str) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """A 6 x 6 patch, one layer per letter: a, a 4 x 4 square; b, the square less a window
+    that a carries over (b stands on a, a overhangs b); c, the 6 x 6 slab overhanging a; d, c
+    less a corner."""
+    kinds = {k: np.zeros((6, 6), dtype=bool) for k in "abcd"}
+    kinds["a"][0:4, 0:4] = True
+    kinds["b"][0:4, 0:4] = True
+    kinds["b"][1:3, 0:1] = False
+    kinds["c"][:, :] = True
+    kinds["d"][:, :] = True
+    kinds["d"][5, 5] = False
+    g = np.stack([kinds[k] for k in pattern], axis=2)
+    return g, g.copy()
+
+
+def test_repeat_bands_cut_runs_by_the_period_and_never_under_an_overhang() -> None:
+    req, alw = _layers("aaaabbbbaaaaaacd")
+    # a's run: cut inside; b stands on a, so its run is cut at its start too; a over b
+    # overhangs (the lintel), so no cut at 8; c over a overhangs, and c, d do not repeat
+    assert repeat_bands(req, alw) == [(0, 2), (2, 4), (4, 6), (6, 10), (10, 12), (12, 16)]
+
+
+def test_repeat_bands_need_two_repeats_and_an_odd_layer_joins_what_follows() -> None:
+    req, alw = _layers("aaa")
+    assert repeat_bands(req, alw) == [(0, 3)]  # one and a half periods: no repeat
+    req, alw = _layers("aaaaabb")
+    assert repeat_bands(req, alw) == [(0, 2), (2, 4), (4, 7)]  # a run of 5: its fifth joins b
+    req, alw = _layers("bbbbbbcd")
+    assert repeat_bands(req, alw) == [(0, 2), (2, 4), (4, 8)]
+
+
+def tall_wall(height: int = PATCH_CELLS) -> NDArray[np.int64]:
+    """A 4 x 16 wall ``height`` courses tall: one 16^3 window of identical layers."""
+    return cells_of(np.ones((4, 16, height), dtype=bool))
+
+
+def test_a_tall_wall_is_planned_as_two_bands_and_stacked() -> None:
+    target = tall_wall()
+    assert len(target) > REPEAT_MIN_VOXELS
+    assert len(decompose(target).patches) == 1
+    d = decompose(target, repeats=True)
+    check_invariants(target, d, banded=True)
+    assert [p.offset[2] for p in d.patches] == list(range(0, PATCH_CELLS, 2))
+    # the ground band, and one band on a finished course that every band above repeats
+    assert len(d.unique_ids) == 2
+    assert all(p.representative == 1 for p in d.patches[1:])
+    plans = solve(d)
+    assert all(plan.complete for plan in plans.values())
+    steps = stitch(d, plans)
+    built = np.concatenate([s.cells for s in steps])
+    assert len(np.unique(built, axis=0)) == len(built) == len(target)
+    lowest = [int(s.cells[:, 2].min()) for s in steps]
+    assert lowest == sorted(lowest)  # course by course, band after band
+    # a two-course stagger fits a band of the period's two layers
+    assert any(int(np.ptp(s.cells[:, 2])) == 1 for s in steps)
+
+
+def test_small_patches_and_whole_windows_are_not_cut() -> None:
+    small = tall_wall(height=8)  # 512 voxels: one window, as the thesis trains small targets
+    assert len(decompose(small, repeats=True).patches) == 1
+    assert len(decompose(tall_wall(), repeats=True, whole=frozenset({0})).patches) == 1

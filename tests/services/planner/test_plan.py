@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
 
 from services.planner.buildability import CertifyOutcome, RobotSetup, Stance
 from services.planner.executors import OnDone, PatchResult
+from services.planner.patches import PATCH_CELLS
 from services.planner.plan import PlanSettings, plan_target
+from services.planner.search import SearchSettings
 from services.planner.tasks import PatchTask, solve_patch
 from services.stability.certify import certify
 from services.stability.types import Block, RobotStance
@@ -97,3 +100,45 @@ def test_checker_verdicts_come_back_with_the_plan() -> None:
     assert out.report is not None and out.report.buildable
     assert out.voxels_required == out.voxels_used == 32
     assert out.unstable_voxels == 0
+
+
+class BandStarvingExecutor(InlineExecutor):
+    """Gives every band (a task shorter than its window) no search budget, so none plans."""
+
+    def map(self, tasks: Sequence[PatchTask], on_done: OnDone | None = None) -> list[PatchResult]:
+        starved = [
+            dataclasses.replace(t, search=SearchSettings(node_budget=1))
+            if int(np.argwhere(t.required)[:, 2].max()) + 1 < PATCH_CELLS
+            else t
+            for t in tasks
+        ]
+        return super().map(starved, on_done)
+
+
+def test_a_tall_wall_plans_in_repeat_bands() -> None:
+    occ = np.ones((4, 16, PATCH_CELLS), dtype=bool)
+    executor = InlineExecutor()
+    out = plan_target(_cells(occ), PlanSettings(certify=False), executor, None)
+    assert out.complete and out.coverage == 1.0
+    assert len(out.decomposition.patches) == 8 and len(executor.tasks) == 2
+    whole = plan_target(
+        _cells(occ), PlanSettings(certify=False, repeats=False), InlineExecutor(), None
+    )
+    assert whole.complete and len(whole.decomposition.patches) == 1
+
+
+def test_a_window_whose_bands_do_not_plan_is_planned_whole() -> None:
+    occ = np.ones((4, 16, PATCH_CELLS), dtype=bool)
+    executor = BandStarvingExecutor()
+    stages: list[str] = []
+    out = plan_target(
+        _cells(occ),
+        PlanSettings(certify=False),
+        executor,
+        None,
+        progress=lambda stage, _f, _m: stages.append(stage),
+    )
+    assert "merge" in stages
+    assert out.complete and out.coverage == 1.0
+    assert len(out.decomposition.patches) == 1  # the window, uncut
+    assert len(executor.tasks) == 3  # two bands tried, then the whole window
