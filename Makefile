@@ -32,6 +32,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/voxelise.py
 	$(BIN)/python bench/bus.py
 	$(BIN)/python bench/stability.py
+	$(BIN)/python bench/fe.py
 	$(BIN)/python bench/patterns.py
 	$(BIN)/python bench/planner.py
 	$(BIN)/python bench/evolver.py
