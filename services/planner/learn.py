@@ -84,8 +84,15 @@ class TrainSettings:
     ent_coef: float = 0.35
     """Initial entropy weight, high early exploration (Table B.1)."""
     ent_coef_end: float = 0.08
-    """Final entropy weight (Table B.1). Both anneals run linearly over the outer loop's
-    progress, the fraction of the run's planned step budget spent (``planned_steps``)."""
+    """Final entropy weight (Table B.1). Both anneals are linear, over each outer iteration
+    (``anneal_each_outer``) or over the run's planned step budget (``planned_steps``)."""
+    anneal_each_outer: bool = True
+    """Anneal the learning rate and entropy weight over each outer iteration's
+    ``steps_per_outer`` steps and start again with the next, as SB3's own schedules do inside
+    each ``learn(num_iters)`` call of an outer retrain loop: a policy that has not built its
+    target after one iteration is sharpened (entropy 0.08) before it is evaluated again, then
+    explores afresh. False: one anneal over the whole planned budget (60 iterations), under
+    which the entropy weight stays near 0.35 for any run that ends within a few iterations."""
     num_iters: int = 20_000
     """Timesteps per outer iteration for a 256-voxel target, scaled by
     ``env.size_factor(n_required)`` (Table B.1)."""
@@ -197,9 +204,11 @@ class _TrainCallback(BaseCallback):
         self.planned = max(planned, 1)
         self.deadline = deadline
         self.timed_out = False
+        self.start = 0
+        """The step the anneal runs from (each outer iteration's first, or 0)."""
 
     def _on_rollout_start(self) -> None:
-        progress = self.model.num_timesteps / self.planned
+        progress = (self.model.num_timesteps - self.start) / self.planned
         self.ent.progress = self.lr.progress = progress
         model = self.model
         assert isinstance(model, MaskablePPO)
@@ -325,9 +334,10 @@ def train_patch(
     if warm_start is not None:
         load_warm_start(model, warm_start)
     deadline = None if settings.time_limit_s is None else t0 + settings.time_limit_s
-    callback = _TrainCallback(settings, lr, settings.planned_steps(ws.n_required), deadline)
-    eval_env = AssemblyEnv(ws)
     per_outer = settings.steps_per_outer(ws.n_required)
+    span = per_outer if settings.anneal_each_outer else settings.planned_steps(ws.n_required)
+    callback = _TrainCallback(settings, lr, span, deadline)
+    eval_env = AssemblyEnv(ws)
 
     def chunk() -> int:
         every = settings.eval_every_steps
@@ -344,6 +354,8 @@ def train_patch(
         outer += 1
         before = best.coverage
         outer_start = model.num_timesteps
+        if settings.anneal_each_outer:
+            callback.start = outer_start
         halted: Stop | None = None
         while model.num_timesteps - outer_start < per_outer:
             steps = min(chunk(), per_outer - (model.num_timesteps - outer_start))

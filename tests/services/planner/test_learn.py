@@ -18,6 +18,7 @@ from services.planner.learn import (
     TrainResult,
     TrainSettings,
     _Anneal,
+    _TrainCallback,
     load_warm_start,
     make_model,
     train_patch,
@@ -87,6 +88,31 @@ def test_anneal_is_linear_and_clamped() -> None:
     assert a(0.3) == pytest.approx(0.215)
     a.progress = 2.0
     assert a.value() == pytest.approx(0.08)
+
+
+@pytest.mark.parametrize("each_outer", [True, False])
+def test_entropy_anneals_over_each_outer_iteration_or_the_run(each_outer: bool) -> None:
+    ws = small_box()
+    settings = TrainSettings(anneal_each_outer=each_outer)
+    lr = _Anneal(settings.learning_rate, settings.learning_rate_end)
+    model = make_model(ws, TINY, 0, lr)
+    per_outer = settings.steps_per_outer(ws.n_required)
+    span = per_outer if each_outer else settings.planned_steps(ws.n_required)
+    cb = _TrainCallback(settings, lr, span, None)
+    cb.init_callback(model)
+    # the first rollout of the second outer iteration, three quarters through the first
+    for done, start in ((3 * per_outer // 4, 0), (per_outer, per_outer)):
+        model.num_timesteps = done
+        if each_outer:
+            cb.start = start
+        cb.on_rollout_start()
+        progress = (done - start) / per_outer if each_outer else done / span
+        assert model.ent_coef == pytest.approx(0.35 + (0.08 - 0.35) * progress)
+        assert lr(1.0) == pytest.approx(2e-4 + (5e-5 - 2e-4) * progress)
+    if each_outer:
+        assert model.ent_coef == pytest.approx(0.35)  # explores afresh
+    else:
+        assert model.ent_coef > 0.34  # one sixtieth of the run: barely annealed
 
 
 def test_smoke_64_steps_returns_a_train_result() -> None:
