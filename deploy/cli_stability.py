@@ -13,13 +13,14 @@ from numpy.typing import NDArray
 from deploy.cli_common import CliError, add_command, add_common, emit, site_client
 from deploy.pictures import render_cells, score_colours
 from proto import codec
-from proto.lattice import SNAP_FIT_FRESH_N
+from proto.lattice import PITCH_M, SNAP_FIT_FRESH_N
 from proto.messages import Structure
 from proto.stability import (
     ANALYSE,
     STRUCTURE_FORMATS,
     AnalyseReply,
     AnalyseRequest,
+    FeReply,
     Robot,
     SolveSettings,
     StructureInput,
@@ -138,6 +139,29 @@ def verdict_cells(reply: AnalyseReply) -> tuple[NDArray[np.int32], NDArray[np.fl
     scores = np.repeat(np.array([v.score for v in reply.blocks], dtype=np.float64), sizes)
     failing = np.repeat(np.array([v.status != "stable" for v in reply.blocks], dtype=bool), sizes)
     return cells, score_colours(scores, failing)
+
+
+def fe_cells(
+    reply: FeReply, cells: NDArray[np.integer], scale_m: float, refine: int = 1
+) -> NDArray[np.float64]:
+    """Colours, (n, 3), for the structure's ``cells`` (n, 3): each cell's largest displacement
+    over its element nodes on the green-to-red ramp from 0 to ``scale_m`` (Figure 3.2's one
+    fixed scale for both states), from an FE reply meshed ``refine``^3 hexahedra a cell."""
+    fine = np.rint(np.asarray(reply.nodes_m) / (PITCH_M / refine)).astype(np.int64)
+    size = np.linalg.norm(np.asarray(reply.displacement_m), axis=1)
+    at = {tuple(n): float(u) for n, u in zip(fine.tolist(), size, strict=True)}
+    span = range(refine + 1)
+    worst = [
+        max(
+            at.get((i * refine + a, j * refine + b, k * refine + c), 0.0)
+            for a in span
+            for b in span
+            for c in span
+        )
+        for i, j, k in np.asarray(cells, dtype=np.int64).tolist()
+    ]
+    scores = np.asarray(worst, dtype=np.float64) / max(scale_m, 1e-12)
+    return score_colours(scores, np.zeros(len(worst), dtype=bool))
 
 
 def save_verdict_picture(reply: AnalyseReply, path: Path, title: str, capacity: str) -> Path:

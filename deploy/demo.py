@@ -6,7 +6,8 @@ Each stage is a client of the bus and adds one section to ``report.html``:
 1. voxelise (§2.1.1): the default benchmark structure and a real mesh from the shared test
    data, then the whole Table D.3 suite against the table's voxel counts;
 2. stability (§3.1): the six-block staircase of Figures 3.6 and 3.7 swept over T_snap, bare
-   and with a robot on its top step, and StableLego's nine labelled structures in the LEGO model;
+   and with a robot on its top step, its FE cross-check beside the force balance (§3.1.1,
+   Figure 3.2), and StableLego's nine labelled structures in the LEGO model;
 3. patterns (§3.2.2): the default structure covered greedily and by the staggered MIP, each
    layout analysed by the stability service; then supports (§3.2.1) under the greedy layout;
 4. sequences (§3.3): the hardware cantilever of §5.3.3 and the default structure planned as
@@ -47,7 +48,7 @@ from tqdm import tqdm
 
 from deploy.cli_evolver import evolve_summary, save_evolve_picture
 from deploy.cli_planner import plan_summary, save_plan_picture
-from deploy.cli_stability import analyse_structure, unstable_voxels, verdict_cells
+from deploy.cli_stability import analyse_structure, fe_cells, unstable_voxels, verdict_cells
 from deploy.cli_twin import save_build_picture, save_path_picture
 from deploy.cli_voxel import voxelise_summary, write_voxel_outputs
 from deploy.pictures import contact_sheet
@@ -74,9 +75,11 @@ from proto.planner import PATTERN, PLAN, PatternRequest, PlanRequest
 from proto.procedures import info
 from proto.stability import (
     ANALYSE,
+    FE,
     AnalyseReply,
     AnalyseRequest,
     BlockCells,
+    FeRequest,
     Robot,
     SolveSettings,
     StructureInput,
@@ -221,6 +224,7 @@ def stability_stage(client: Client, out: Path) -> dict[str, Any]:
             )
             tiles.append(_tile(reply, f"{what}, {t_snap_n:g} N: {len(reply.failing)} of 6 fail"))
     contact_sheet(tiles).save(out / "staircase.png", format="PNG", optimize=True)
+    fe = fe_stage(client, out, blocks, robot)
     peers = SHARED / "peers" / "stablelego"
     lego: list[dict[str, Any]] = []
     if (peers / "labels.json").is_file():
@@ -243,7 +247,48 @@ def stability_stage(client: Client, out: Path) -> dict[str, Any]:
                     "agrees": reply.stable == (label == "stable"),
                 }
             )
-    return {"staircase": sweep, "stablelego": lego}
+    return {"staircase": sweep, "fe": fe, "stablelego": lego}
+
+
+def fe_stage(
+    client: Client, out: Path, blocks: list[BlockCells], robot: Robot
+) -> list[dict[str, Any]]:
+    """Figure 3.2: the FE cross-check of the staircase, bare and with the robot on its top
+    step, beside the force balance's verdict of the same state at the fresh snap fit."""
+    rows: list[dict[str, Any]] = []
+    replies = []
+    for loaded in (False, True):
+        robots = [robot] if loaded else []
+        field = client.call(FE, FeRequest(structure=StructureInput(blocks=blocks), robots=robots))
+        balance = client.call(
+            ANALYSE, AnalyseRequest(structure=StructureInput(blocks=blocks), robots=robots)
+        )
+        replies.append(field)
+        rows.append(
+            {
+                "loaded": loaded,
+                "max_displacement_mm": field.max_displacement_m * 1e3,
+                "peak_von_mises_mpa": field.peak_von_mises_pa / 1e6,
+                "bearing_mpa": field.bearing_strength_pa / 1e6,
+                "within_bearing": field.within_bearing,
+                "balance_failing": len(balance.failing),
+                "blocks": len(balance.blocks),
+                "solve_ms": field.solve_s * 1e3,
+            }
+        )
+    scale_m = max(r.max_displacement_m for r in replies)  # one fixed scale, as Figure 3.2
+    cells = np.concatenate([b.cells for b in blocks])
+    tiles = [
+        (
+            cells,
+            f"FE, {'robot on top step' if r['loaded'] else 'bare'}: "
+            f"{r['max_displacement_mm']:.2f} mm",
+            fe_cells(reply, cells, scale_m),
+        )
+        for r, reply in zip(rows, replies, strict=True)
+    ]
+    contact_sheet(tiles, columns=2).save(out / "staircase-fe.png", format="PNG", optimize=True)
+    return rows
 
 
 # -- stage 3: patterns --------------------------------------------------------------------
@@ -731,6 +776,27 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
             for r in summary["stablelego"]
         ],
     )
+    fe_table = _table(
+        [
+            "state",
+            "FE max displacement (mm)",
+            "peak von Mises (MPa)",
+            "bearing (MPa)",
+            "FE",
+            "force balance",
+        ],
+        [
+            [
+                "robot on top step" if r["loaded"] else "bare",
+                f"{r['max_displacement_mm']:.3f}",
+                f"{r['peak_von_mises_mpa']:.4f}",
+                f"{r['bearing_mpa']:.2f}",
+                "within bearing" if r["within_bearing"] else "over bearing",
+                f"{r['balance_failing']} of {r['blocks']} fail",
+            ]
+            for r in summary["fe"]
+        ],
+    )
     agree = sum(r["agrees"] for r in summary["stablelego"])
     support_table = _table(
         ["supports", "support voxels", "% of structure", "iterations", "unstable voxels after"],
@@ -868,6 +934,13 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
         "to red; magenta: no admissible force assignment. The thesis reports 5, 2, 0, 0 "
         "failing blocks bare and 4 with the robot at 40 N.</p>"
         f"{sweep}<img src='staircase.png' width='960'>"
+        "<h2>The FE cross-check (§3.1.1, Figure 3.2)</h2>"
+        "<p>The same staircase as one bonded solid (incompatible-mode hexahedra, E = 0.2 GPa, "
+        "nu = 0.36, rho = 137 kg/m^3), each cell coloured by its largest displacement, green to "
+        "red on one scale for both states, beside the force balance at 40 N. The continuum "
+        "stays millimetres and far below the bearing strength where the force balance fails "
+        "blocks: its joints never part. The thesis's Figure 3.2 scale tops at 0.413 mm.</p>"
+        f"{fe_table}<img src='staircase-fe.png' width='960'>"
         f"<h2>StableLego's labelled structures, LEGO model: {agree} of "
         f"{len(summary['stablelego'])}</h2>{lego}"
         f"<h2>Patterns (§3.2.2): {html.escape(DEFAULT_STRUCTURE)}, greedy layer by layer against "
@@ -963,6 +1036,12 @@ def summary_text(summary: dict[str, Any]) -> str:
         f"{r['t_snap_n']:g} N: {r['failing']}" for r in summary["staircase"] if r["loaded"]
     )
     lines.append(f"staircase failing blocks, bare: {bare}; robot on top: {loaded}")
+    fe = ", ".join(
+        f"{'robot' if r['loaded'] else 'bare'} {r['max_displacement_mm']:.2f} mm / "
+        f"{r['peak_von_mises_mpa']:.3f} MPa (force balance: {r['balance_failing']} fail)"
+        for r in summary["fe"]
+    )
+    lines.append(f"staircase FE cross-check: {fe}")
     agree = sum(r["agrees"] for r in summary["stablelego"])
     lines.append(f"StableLego labels matched: {agree} of {len(summary['stablelego'])}")
     lines.append(

@@ -1,4 +1,6 @@
-"""Calls of the stability service (§3.1, Algorithm 2): analyse, certify, load_map.
+"""Calls of the stability service (§3.1, Algorithm 2): analyse, certify, load_map, and the
+finite-element cross-check ``fe`` (§3.1.1, Figure 3.2), which reports beside the force balance
+and never decides.
 
 A structure reaches the service either as blocks of cells, or as a document the service reads:
 ``lattice`` (our own ``Structure`` JSON: cells and catalog block placements), ``stablelego``
@@ -152,8 +154,47 @@ class LoadMapReply(Message):
     solve_s: float
 
 
+class FeRequest(Message):
+    """One assembly state for the FE cross-check (§3.1.1): the structure as one bonded solid
+    under self-weight and the robots' feet, meshed ``refine``^3 hexahedra a cell."""
+
+    structure: StructureInput
+    robots: list[Robot] = Field(default_factory=list)
+    refine: int = Field(default=1, ge=1, le=4, description="hexahedra per cell edge")
+
+
+class FeBlock(Message):
+    """One block's largest displacement magnitude, metres."""
+
+    block_id: str
+    max_displacement_m: float
+
+
+class FeReply(Message):
+    """The displacement field and the peak stress against the bearing strength (Table A.1).
+
+    nodes_m, displacement_m: (n, 3) node positions and displacements, lattice metres (cell
+    (0, 0, 0)'s min corner at the origin, z up). No verdict per block: the force balance
+    (``analyse``) is the oracle; ``within_bearing`` is the continuum's own criterion."""
+
+    max_displacement_m: float
+    max_displacement_at_m: Vec3
+    peak_von_mises_pa: float
+    peak_von_mises_at_m: Vec3
+    bearing_strength_pa: float
+    within_bearing: bool
+    blocks: list[FeBlock]
+    nodes_m: Array
+    displacement_m: Array
+    applied_load_n: float
+    n_elements: int
+    n_dofs: int
+    solve_s: float
+
+
 SERVICE: Final[str] = "stability"
 
 ANALYSE: Final = Procedure(SERVICE, "analyse", AnalyseRequest, AnalyseReply)
 CERTIFY: Final = Procedure(SERVICE, "certify", CertifyRequest, CertifyReply)
 LOAD_MAP: Final = Procedure(SERVICE, "load_map", LoadMapRequest, LoadMapReply)
+FE: Final = Procedure(SERVICE, "fe", FeRequest, FeReply)

@@ -7,6 +7,7 @@ Translates between the contract (``proto.stability``) and the oracle's own types
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 
 from proto import codec
 from proto.catalog import BlockNameError, placement_cells, placement_id
@@ -19,6 +20,9 @@ from proto.stability import (
     CertifyReply,
     CertifyRequest,
     ConnectionUse,
+    FeBlock,
+    FeReply,
+    FeRequest,
     LoadMapReply,
     LoadMapRequest,
     Robot,
@@ -30,6 +34,7 @@ from services.stability import types as t
 from services.stability.certify import certify
 from services.stability.equilibrium import analyse
 from services.stability.errors import StructureError, UnknownBlockTypeError
+from services.stability.fe import fe_analyse
 from services.stability.formats import read_brickgpt, read_stablelego
 from services.stability.loadmap import load_map
 
@@ -175,4 +180,31 @@ def handle_load_map(request: LoadMapRequest) -> LoadMapReply:
         cells=result.cells.astype(np.int32),
         max_load_n=result.max_load_n.astype(np.float64),
         solve_s=result.solve_s,
+    )
+
+
+def handle_fe(request: FeRequest) -> FeReply:
+    """The FE cross-check of one assembly state (§3.1.1): a field, never a verdict."""
+    report = fe_analyse(blocks_of(request.structure), _robots(request.robots), request.refine)
+
+    def vec(a: NDArray[np.float64]) -> tuple[float, float, float]:
+        return (float(a[0]), float(a[1]), float(a[2]))
+
+    return FeReply(
+        max_displacement_m=report.max_displacement_m,
+        max_displacement_at_m=vec(report.max_displacement_at_m),
+        peak_von_mises_pa=report.peak_von_mises_pa,
+        peak_von_mises_at_m=vec(report.peak_von_mises_at_m),
+        bearing_strength_pa=report.bearing_strength_pa,
+        within_bearing=report.within_bearing,
+        blocks=[
+            FeBlock(block_id=b, max_displacement_m=float(d))
+            for b, d in zip(report.block_ids, report.block_max_displacement_m, strict=True)
+        ],
+        nodes_m=report.nodes_m,
+        displacement_m=report.displacement_m,
+        applied_load_n=report.applied_load_n,
+        n_elements=report.n_elements,
+        n_dofs=report.n_dofs,
+        solve_s=report.assemble_s + report.solve_s,
     )

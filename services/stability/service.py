@@ -8,12 +8,18 @@ from proto.bus import SOLVER_HANDLER_THREADS, BusConfig, ServiceRuntime
 from proto.stability import (
     ANALYSE,
     CERTIFY,
+    FE,
     LOAD_MAP,
     SERVICE,
     AnalyseReply,
     AnalyseRequest,
 )
-from services.stability.handlers import handle_analyse, handle_certify, handle_load_map
+from services.stability.handlers import (
+    handle_analyse,
+    handle_certify,
+    handle_fe,
+    handle_load_map,
+)
 
 BLOCK_BUCKETS = (1, 10, 30, 100, 300, 1_000, 3_000, 10_000)
 
@@ -21,7 +27,7 @@ BLOCK_BUCKETS = (1, 10, 30, 100, 300, 1_000, 3_000, 10_000)
 def build(
     site: str, bus: BusConfig, metrics_port: int | None = 0, metrics_host: str = "127.0.0.1"
 ) -> ServiceRuntime:
-    """The stability runtime with its three procedures and its own metrics registered."""
+    """The stability runtime with its four procedures and its own metrics registered."""
     runtime = ServiceRuntime(
         SERVICE,
         site,
@@ -55,4 +61,5 @@ def build(
     runtime.serve(ANALYSE, analyse)
     runtime.serve(CERTIFY, handle_certify)
     runtime.serve(LOAD_MAP, handle_load_map)
+    runtime.serve(FE, handle_fe)
     return runtime

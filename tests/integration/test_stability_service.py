@@ -1,4 +1,4 @@
-"""The stability service as a real process: analyse, certify and load_map through Zenoh."""
+"""The stability service as a real process: analyse, certify, load_map and fe through Zenoh."""
 
 from __future__ import annotations
 
@@ -18,12 +18,15 @@ from proto.messages import BlockPlacement, Structure, VoxelGrid
 from proto.stability import (
     ANALYSE,
     CERTIFY,
+    FE,
     LOAD_MAP,
     AnalyseRequest,
     BlockCells,
     CertifyRequest,
+    FeRequest,
     Load,
     LoadMapRequest,
+    Robot,
     SolveSettings,
     StructureInput,
 )
@@ -113,6 +116,26 @@ def test_certify_and_load_map(client: Client) -> None:
     loads = client.call(LOAD_MAP, LoadMapRequest(structure=StructureInput(blocks=blocks)))
     assert loads.cells.shape[0] == loads.max_load_n.shape[0] == 4
     assert np.all(loads.max_load_n > 0)
+
+
+def test_fe_cross_check_beside_the_force_balance(client: Client) -> None:
+    blocks = _column(3)
+    bare = client.call(FE, FeRequest(structure=StructureInput(blocks=blocks)))
+    feet = (np.array([[0, 0, 2], [1, 0, 2]]), np.array([[0, 1, 2], [1, 1, 2]]))
+    loaded = client.call(
+        FE, FeRequest(structure=StructureInput(blocks=blocks), robots=[Robot(feet=feet)])
+    )
+    # 3 x 4 cells under their own weight and a 44.1 N robot: a column in compression
+    assert loaded.applied_load_n == pytest.approx(bare.applied_load_n + 4.5 * 9.8)
+    assert 0 < bare.max_displacement_m < loaded.max_displacement_m < 1e-4
+    assert loaded.within_bearing and loaded.peak_von_mises_pa < loaded.bearing_strength_pa
+    assert [b.block_id for b in loaded.blocks] == ["c0", "c1", "c2"]
+    assert loaded.nodes_m.shape == loaded.displacement_m.shape == (4 * 9, 3)
+    assert loaded.max_displacement_at_m[2] == pytest.approx(3 * 0.075)  # the column's top
+    floating = [*blocks, BlockCells(block_id="float", cells=np.array([[5, 5, 3], [6, 5, 3]]))]
+    with pytest.raises(RemoteError) as bad:
+        client.call(FE, FeRequest(structure=StructureInput(blocks=floating)))
+    assert bad.value.error.code
 
 
 def test_bad_input_names_the_offending_item(client: Client) -> None:
