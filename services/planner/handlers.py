@@ -190,7 +190,9 @@ def _scaffold_cells(request: PlanRequest | PatchesRequest) -> np.ndarray | None:
 
 
 def handle_patches(request: PatchesRequest) -> PatchesReply:
-    """The target's patches as ``plan`` would cut them."""
+    """The target's 16^3 windows as ``plan`` cuts them (``plan`` then cuts the repeated layers
+    of a large window into bands, ``patches.repeat_bands``; the evolver grows window by
+    window)."""
     dec = decompose(_target_cells(request), _scaffold_cells(request))
     return PatchesReply(
         patches=[
