@@ -13,6 +13,7 @@ and compares its parallel time with the slowest of them built alone.
     .venv/bin/python bench/fleet.py --rows simple-bench:2 voxel-cart:4
     .venv/bin/python bench/fleet.py --village cantilever-half:2 simple-bench:2 --copies 2
     .venv/bin/python bench/fleet.py --cube-village 20   # a cube village, placements per wall s
+    .venv/bin/python bench/fleet.py --rows --village --cube-village 625  # only the cube village
     .venv/bin/python bench/fleet.py --check-stances     # every stance checked, as the service does
 
 The thesis's target: a 10,000-placement village simulates in under 5 minutes of wall clock.
@@ -47,6 +48,9 @@ THESIS_STEP_ON = {2: "26-37 %", 4: "10 %"}
 
 GAP_CELLS = 6
 
+MAX_POSES = 64
+"""Copies one scene structure may hold (``proto.fleet.SceneStructure.poses``)."""
+
 
 def planned_blocks(name: str) -> tuple[list[BlockPlacement], float]:
     """The structure planned by the search planner, every prefix certified (as ``plan``), and
@@ -65,15 +69,19 @@ def planned_blocks(name: str) -> tuple[list[BlockPlacement], float]:
     return blocks, out.coverage
 
 
-def scene_of(entries: Sequence[tuple[str, list[BlockPlacement], int]], copies: int) -> Layout:
-    """Structures side by side along +x (each ``copies`` times), GAP_CELLS apart."""
+def scene_of(
+    entries: Sequence[tuple[str, list[BlockPlacement], int]], copies: int | Sequence[int]
+) -> Layout:
+    """Structures side by side along +x (each ``copies`` times, or entry n ``copies[n]``
+    times), GAP_CELLS apart."""
     structures: list[SceneStructure] = []
     x = 0
-    for name, blocks, robots in entries:
+    counts = [copies] * len(entries) if isinstance(copies, int) else list(copies)
+    for (name, blocks, robots), n_copies in zip(entries, counts, strict=True):
         every = np.concatenate([block_cells(b) for b in blocks])
         width = int(every[:, 0].max() - every[:, 0].min()) + 1
         poses = []
-        for _ in range(copies):
+        for _ in range(n_copies):
             poses.append(Pose(offset_cells=(x, 0)))
             x += width + GAP_CELLS
         structures.append(
@@ -140,7 +148,10 @@ def cube_village(copies: int, edge: int = 4) -> None:
         for i in range(0, edge, 2)
         for j in range(0, edge, 2)
     ]
-    layout = scene_of([(f"cube{edge}", blocks, 1)], copies)
+    # A scene structure holds at most MAX_POSES copies: more cubes take several structures.
+    groups = [min(MAX_POSES, copies - n) for n in range(0, copies, MAX_POSES)]
+    names = [f"cube{edge}"] if len(groups) == 1 else [f"cube{edge}-{n}" for n in range(len(groups))]
+    layout = scene_of([(name, blocks, 1) for name in names], groups)
     t0 = time.perf_counter()
     result = simulate(layout, handle_cycle)
     wall = time.perf_counter() - t0

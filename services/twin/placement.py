@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 from typing import Final, Literal
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from proto.catalog import block as catalog_block
 from proto.lattice import HALF_PITCH_M, HALF_VOXELS_PER_VOXEL, PITCH_M
@@ -165,6 +165,47 @@ def _fail(
     return FamilyCheck(False, family.name, drop, reason, detail, cells, frames, qs)
 
 
+IK_CHAIN_MEMO_SIZE: Final[int] = 65_536
+"""Keyframe chains ``ik_chain`` remembers before it starts afresh."""
+
+_IK_CHAINS: dict[
+    tuple[int, IkSettings, tuple[bytes, ...]],
+    tuple[Robot, int, str | None, tuple[tuple[float, ...], ...]],
+] = {}
+
+
+def ik_chain(
+    targets: Sequence[NDArray[np.float64]], settings: IkSettings, rob: Robot
+) -> tuple[int, str | None, tuple[tuple[float, ...], ...]]:
+    """IK along a gesture's keyframe targets, each seeded with the previous solution:
+    (index of the first target that fails or -1, its reason, the solutions before it).
+
+    ``ik`` is a pure function of its inputs (its restarts draw from ``settings.rng_seed``) and
+    the targets are poses in the planted foot's frame, so every placement from the same
+    relative stance, drop and family (each copy of a structure, each retry of a choice) asks
+    the same chain. It is remembered on the targets' exact bytes, the settings and the robot
+    (held alive with the answer, so its id names it), and solved once.
+    """
+    key = (id(rob), settings, tuple(t.tobytes() for t in targets))
+    known = _IK_CHAINS.get(key)
+    if known is not None and known[0] is rob:
+        return known[1], known[2], known[3]
+    qs: list[tuple[float, ...]] = []
+    q_prev: ArrayLike | None = None
+    failed, why = -1, None
+    for n, target in enumerate(targets):
+        res = ik(target, q_prev, settings, rob)
+        if not res.success:
+            failed, why = n, res.reason
+            break
+        q_prev = res.q_rad
+        qs.append(tuple(float(v) for v in res.q_rad))
+    if len(_IK_CHAINS) >= IK_CHAIN_MEMO_SIZE:
+        _IK_CHAINS.clear()
+    _IK_CHAINS[key] = (rob, failed, why, tuple(qs))
+    return failed, why, tuple(qs)
+
+
 def validate_family(
     world: World,
     stance: Stance,
@@ -197,8 +238,7 @@ def validate_family(
     cells, _ = seat(stance, family, block, seat_bottom)
     frames = keyframes(stance, family, block, drop_height)
     _, _, height = footprint(block)
-    qs: list[tuple[float, ...]] = []
-    q_prev: ArrayLike | None = None
+    targets: list[NDArray[np.float64]] = []
     for kf in frames:
         fx, fy = foot_point(kf)
         z_m = (kf.bottom_half + height - planted.h) * HALF_PITCH_M
@@ -206,16 +246,12 @@ def validate_family(
         # feet[1] is the URDF's foot_b: free, it is the chain's tip; planted, the chain is
         # solved reversed, foot_a's pose in foot_b's frame (the leg that swings is foot_a).
         target = planted_T_free if stance.moving == 1 else np.linalg.inv(planted_T_free)
-        res = ik(target, q_prev, settings, rob)
-        if not res.success:
-            reason: Reason = (
-                "out of reach" if (res.reason or "").startswith("out of reach") else "ik"
-            )
-            detail = f"{kf.name}: {res.reason}"
-            return _fail(family, drop_height, reason, detail, cells, frames, tuple(qs))
-        q_prev = res.q_rad
-        qs.append(tuple(float(v) for v in res.q_rad))
-    q_all = tuple(qs)
+        targets.append(np.asarray(target, dtype=np.float64))
+    failed, why, q_all = ik_chain(targets, settings, rob)
+    if failed >= 0:
+        reason: Reason = "out of reach" if (why or "").startswith("out of reach") else "ik"
+        detail = f"{frames[failed].name}: {why}"
+        return _fail(family, drop_height, reason, detail, cells, frames, q_all)
     if not all(world.is_free(c) for c in cells):
         return _fail(family, drop_height, "collision", "the seat is occupied", cells, frames, q_all)
     for a, b in itertools.pairwise(frames):

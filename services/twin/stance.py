@@ -26,10 +26,11 @@ two grippers' versions of one geometry share their legality checks.
 ``successor`` states the rule for one move; the search does not call it. Its geometric half is
 the same for every stance with the same feet relative to the planted one, and its world half is
 the same for a whole search, so ``plan`` expands through ``services.twin.stance_tables``: each
-move's geometry worked out once (with the catalog's own functions), the world's answers as byte
-tables over the search region, and the states as integer codes. The loop is otherwise the plain
-one kept in ``services.twin.stance_reference``, and a test holds every answer (status, path,
-cost, expansions) to it.
+move's geometry worked out once (with the catalog's own functions), the world's answers as the
+byte tables of ``LegalityGrid`` over the search region, and the states as integer codes. The
+loop runs compiled (``services.twin.stance_kernel``, numba) and is otherwise the plain one kept
+in ``services.twin.stance_reference``; a test holds every answer (status, path, cost,
+expansions) to it.
 
 Before searching, ``services.twin.reachability.reachable`` floods foot positions ignoring
 heading, parity and the other foot: a sound over-approximation, so a goal it cannot reach is
@@ -38,27 +39,24 @@ unreachable outright. Results are answers (``PlanResult.status``), never excepti
 
 from __future__ import annotations
 
-import heapq
-import itertools
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Final, Literal
 
+from services.twin import stance_kernel
 from services.twin.locomotion import (
     MAX_FOOT_SPAN_CELLS,
     MAX_SPLIT_HALF_VOXELS,
     SWING_CLEARANCE_HALF_VOXELS,
-    SWITCH_LEG,
     TURN_COST,
     Action,
     landing_foot,
     stance_after,
 )
 from services.twin.reachability import reachable_in
-from services.twin.stance_tables import SPELLING_START, LegalityGrid, stripe_bounds
+from services.twin.stance_tables import LegalityGrid, stripe_bounds
 from services.twin.world import (
-    LEFT,
     N_HEADINGS,
     STANCE_HEADROOM_HALF_VOXELS,
     Foot,
@@ -254,129 +252,28 @@ def node_budget(carried: CarriedBlock | None, settings: PlanSettings) -> int:
     return ASTAR_NODE_BUDGET_CARRYING if carried is not None else ASTAR_NODE_BUDGET
 
 
-Landing = tuple[Action, float, int, int, int, bool, float]
-"""A legal move of one geometry: (action, cost, landed E code, its K code, new heading, new
-parity flips, the landed foot's heuristic term) (codes: ``services.twin.stance_tables``)."""
-
-
-def _landings(
-    grid: LegalityGrid, k_moving: int, k_planted: int, heading: int, goal: Foot
-) -> tuple[list[Landing], float]:
-    """The legal moves of a geometry (moving and planted stripes, heading), as ``successor``
-    would find them in ``ACTIONS`` order, and the planted foot's heuristic term.
-
-    Each candidate of ``stance_tables.relative_moves`` is legal when its landing, swing and (when
-    carrying) sweep entries in the grid's tables are; the heuristic terms are ``heuristic``'s,
-    computed with the same arithmetic so the search's f values are the reference's to the bit.
-    """
-    pi, pj, ph, p_yaw = grid.decode(k_planted)
-    (gx, gy), gh = goal.centre2(), goal.h
-    lx, ly = LEFT[p_yaw]
-    h_planted = 0.25 * (abs(2 * pi + lx - gx) + abs(2 * pj + ly - gy)) + 0.25 * abs(ph - gh)
-    pf = k_planted >> 1
-    base = 8 * pf
-    out: list[Landing] = []
-    candidates = grid.candidates(heading, (pi, pj, ph, p_yaw), grid.decode(k_moving))
-    for d_foot, foot_ok, d_swing, swing_ok, d_sweep, sweep_ok, move in candidates:
-        if not (
-            foot_ok[pf + d_foot]
-            and swing_ok[pf + d_swing]
-            and (sweep_ok is None or sweep_ok[pf + d_sweep])
-        ):
-            continue
-        action, d_e, new_heading, cx, cy, lh = move
-        e = base + d_e
-        h_landed = 0.25 * (abs(2 * pi + cx - gx) + abs(2 * pj + cy - gy)) + 0.25 * abs(ph + lh - gh)
-        out.append((action, action.cost, e, e >> 2, new_heading, action.flips_parity, h_landed))
-    return out, h_planted
-
-
 def _search(
     grid: LegalityGrid, start: Stance, goal: Goal, weight: float, budget: int
 ) -> tuple[PlanStatus, str, int, tuple[Step, ...], float]:
     """§4.4's weighted A* from a legal start to a goal in the region, over integer codes.
 
-    A state is both feet's E codes (``stance_tables``), the heading as written and the parity;
-    its key packs the two K codes, the heading mod 4 and the parity into one int. The loop is the
-    reference's (``stance_reference.plan_reference``) step for step: the same heap entries in
-    the same order (ties by push count), the same closed set, best-g test and budget; legal
-    moves come from ``_landings``, cached per geometry for the search.
-    Returns (status, reason, expanded, path, cost).
+    The loop is the reference's (``stance_reference.plan_reference``) step for step, run as
+    ``services.twin.stance_kernel``'s compiled kernel: the same heap entries in the same order
+    (ties by push count), the same closed set, best-g test and budget, legal moves from
+    ``stance_tables``' relative moves checked against the grid. Returns (status, reason,
+    expanded, path, cost).
     """
-    n_k = 2 * grid.size
-    k_goal = grid.key_code(goal.foot)
-    goal_heading = None if goal.heading is None else goal.heading % N_HEADINGS
-    goal_moving = goal.moving
-    wrong_facing = WRONG_FACING_COST
-    switch_cost = SWITCH_LEG.cost
-    k0, k1 = grid.key_code(start.feet[0]), grid.key_code(start.feet[1])
-    key = ((k0 * n_k + k1) * N_HEADINGS + start.heading % N_HEADINGS) * 2 + start.moving
-    h = heuristic(start, goal)
-    tie = itertools.count()
-    frontier = [
-        (weight * h, next(tie), 0.0, key, 4 * k0 + SPELLING_START, 4 * k1 + SPELLING_START + 1,
-         start.heading, start.moving, h)
-    ]  # fmt: skip
-    best_g = {key: 0.0}
-    parent: dict[int, tuple[int, Action, int, int, int, int] | None] = {key: None}
-    closed: set[int] = set()
-    memo: dict[int, tuple[list[Landing], float]] = {}
-    expanded = 0
-    inf = float("inf")
-    push, pop = heapq.heappush, heapq.heappop
-    while frontier and expanded < budget:
-        _, _, g, key, e0, e1, heading, moving, h = pop(frontier)
-        if key in closed:
-            continue
-        closed.add(key)
-        heading4 = heading % N_HEADINGS
-        k0, k1 = e0 >> 2, e1 >> 2
-        if (
-            (goal_heading is None or heading4 == goal_heading)
-            and (goal_moving is None or moving == goal_moving)
-            and k_goal in (k0, k1)
-        ):
-            steps: list[Step] = []
-            link = parent[key]
-            while link is not None:
-                prev, action, a, b, hd, mv = link
-                feet = (grid.foot(a, start), grid.foot(b, start))
-                steps.append(Step(action, Stance(feet, hd, mv)))
-                link = parent[prev]
-            path = tuple(reversed(steps))
-            return "found", f"{len(path)} moves", expanded, path, g
-        expanded += 1
-        k_moving, k_planted, e_planted = (k1, k0, e0) if moving else (k0, k1, e1)
-        geometry = (k_moving * n_k + k_planted) * N_HEADINGS + heading4
-        known = memo.get(geometry)
-        if known is None:
-            known = memo[geometry] = _landings(grid, k_moving, k_planted, heading4, goal.foot)
-        landings, h_planted = known
-        for action, cost, e_landed, k_landed, new_heading, flips, h_landed in landings:
-            g2 = g + cost
-            mv2 = 1 - moving if flips else moving
-            if moving:
-                a, b, key2 = e_planted, e_landed, (k_planted * n_k + k_landed) * N_HEADINGS
-            else:
-                a, b, key2 = e_landed, e_planted, (k_landed * n_k + k_planted) * N_HEADINGS
-            key2 = (key2 + new_heading) * 2 + mv2
-            if key2 in closed or g2 >= best_g.get(key2, inf):
-                continue
-            best_g[key2] = g2
-            parent[key2] = (key, action, a, b, new_heading, mv2)
-            h2 = min(h_landed, h_planted)
-            if goal_heading is not None and new_heading != goal_heading:
-                h2 += wrong_facing
-            push(frontier, (g2 + weight * h2, next(tie), g2, key2, a, b, new_heading, mv2, h2))
-        g2 = g + switch_cost  # switchLeg: the same feet and heading, so the same h
-        key2 = key ^ 1
-        if key2 not in closed and g2 < best_g.get(key2, inf):
-            best_g[key2] = g2
-            parent[key2] = (key, SWITCH_LEG, e0, e1, heading, 1 - moving)
-            push(frontier, (g2 + weight * h, next(tie), g2, key2, e0, e1, heading, 1 - moving, h))
-    while frontier and frontier[0][3] in closed:  # stale duplicates are not open stances
-        pop(frontier)
-    if frontier:
+    status, expanded, cost, rows = stance_kernel.search(
+        grid, start, goal.foot, None if goal.heading is None else goal.heading % N_HEADINGS,
+        goal.moving, heuristic(start, goal), weight, budget, WRONG_FACING_COST,
+    )  # fmt: skip
+    if status == stance_kernel.FOUND:
+        path = tuple(
+            Step(action, Stance((grid.foot(a, start), grid.foot(b, start)), hd, mv))
+            for action, a, b, hd, mv in rows
+        )
+        return "found", f"{len(path)} moves", expanded, path, cost
+    if status == stance_kernel.BUDGET_SPENT:
         return (
             "budget_spent",
             f"{budget} nodes expanded without reaching the goal",

@@ -11,11 +11,14 @@ lookups rather than geometry.
   geometry with the catalog's own functions, translated so the planted foot's key sits at the
   origin (every rule is invariant under whole-cell and whole-slab translation), and caches it.
 * **The world**: the landing stripe is legal and inside the region, and those boxes are clear.
-  ``LegalityGrid`` answers these for a whole search region at once: dense boolean arrays over
+  ``LegalityGrid`` states these for a whole search region at once: dense boolean arrays over
   (column i, column j, height h), built with numpy, flattened to ``bytes``, so that each check is
   one index ``planted + offset`` into the flat grid. A margin of ``PAD_CELLS`` columns and
   ``PAD_HALF`` heights around the region keeps every landing's index inside the grid (landings
   outside the region read False there); boxes always lie over stripes already in the region.
+  The search's compiled kernel (``services.twin.stance_kernel``) reads the same entries at the
+  same flat indices, computed on the spot from the grid's column sums (``column_sums``) rather
+  than materialised; the pre-check (``services.twin.reachability``) uses the tables themselves.
 
 Feet are named in the grid by integer codes: ``K = 2 * flat(i, j, h) + yaw`` for the stripe's
 unique key (``Foot.key``, yaw 0 or 1), and ``E = 4 K + spelling`` for the foot as written,
@@ -141,18 +144,6 @@ def relative_moves(
     return tuple(out)
 
 
-Placed = tuple[Action, int, int, int, int, int]
-"""A candidate's landing in one search's grid: (action, landed E offset, new heading, landed
-centre2 x and y, landed height), all relative to the planted foot's key; the landed E code is
-``8 * flat + offset`` for the planted key's flat index."""
-
-Candidate = tuple[int, bytes, int, bytes, int, bytes | None, Placed]
-"""A ``RelativeMove`` placed in one search's grid: (landing offset, ``foot_ok`` table, swing
-offset, ``box_clear`` table, sweep offset, ``box_clear`` table or None when not carrying, the
-landing). Offsets are to the planted key's flat index; the move is legal where every table
-holds a nonzero byte at its offset."""
-
-
 @dataclass
 class LegalityGrid:
     """The world's side of §4.4's legality over one search region, as flat byte tables.
@@ -182,7 +173,6 @@ class LegalityGrid:
     )
     _clears: dict[int, NDArray[np.bool_]] = field(init=False, repr=False)
     _tables: dict[tuple[object, ...], bytes] = field(init=False, repr=False)
-    _candidates: dict[tuple[int, ...], list[Candidate]] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         r = self.region
@@ -208,7 +198,13 @@ class LegalityGrid:
         self._standing = None
         self._clears = {}
         self._tables = {}
-        self._candidates = {}
+
+    @property
+    def column_sums(self) -> NDArray[np.int32]:
+        """(n_i, n_j, n_slabs + 1): slabs filled below each height of each grid column, heights
+        from 0; every table here derives from it (``services.twin.stance_kernel`` reads it
+        directly)."""
+        return self._cum
 
     def shape(self) -> tuple[int, int, int]:
         """(n_i, n_j, n_h) of the grid."""
@@ -340,49 +336,6 @@ class LegalityGrid:
                 _and_ahead(box, rows, b * self.stride_j)
             table = self._tables[key] = box.tobytes()
         return table
-
-    def candidates(
-        self, heading: int, planted: tuple[int, int, int, int], moving: tuple[int, int, int, int]
-    ) -> list[Candidate]:
-        """``relative_moves`` for the planted and moving feet's keys, placed in this grid."""
-        pi, pj, ph, p_yaw = planted
-        mi, mj, mh, m_yaw = moving
-        key = (heading, p_yaw, mi - pi, mj - pj, mh - ph, m_yaw)
-        out = self._candidates.get(key)
-        if out is not None:
-            return out
-        out = []
-        for m in relative_moves(heading, p_yaw, (mi - pi, mj - pj, mh - ph, m_yaw)):
-            li, lj, lh, lyaw = m.landed
-            ki, kj, _, kyaw = m.landed_key
-            si, sj, floor, sn_i, sn_j = m.swing
-            sweep: bytes | None = None
-            d_sweep = 0
-            if self.lift_half is not None:
-                ci, cj, cn_i, cn_j, lo, hi = m.sweep
-                lo, hi = lo + self.lift_half, hi + self.lift_half
-                sweep = self.box_clear(cn_i, cn_j, max(lo, hi) + self.height_half - min(lo, hi))
-                d_sweep = self._offset(ci, cj, min(lo, hi))
-            spelling = 0 if lyaw < 2 else 1
-            landing = (
-                m.action,
-                4 * (2 * self._offset(ki, kj, lh) + kyaw) + spelling,
-                lyaw,
-                *m.landed_centre2,
-                lh,
-            )
-            swing = self.box_clear(sn_i, sn_j, SWING_CLEARANCE_HALF_VOXELS)
-            out.append((
-                self._offset(li, lj, lh), self.foot_ok(lyaw),
-                self._offset(si, sj, floor), swing,
-                d_sweep, sweep, landing,
-            ))  # fmt: skip
-        self._candidates[key] = out
-        return out
-
-    def _offset(self, di: int, dj: int, dh: int) -> int:
-        """Flat index offset of a relative (di, dj, dh)."""
-        return di * self.stride_i + dj * self.stride_j + dh
 
 
 def _ahead(a: NDArray[np.bool_], d: int) -> NDArray[np.bool_]:

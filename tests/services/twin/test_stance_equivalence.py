@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import random
 
+import numpy as np
 import pytest
 
 from services.twin.locomotion import MAX_SPLIT_HALF_VOXELS
@@ -26,6 +27,7 @@ from services.twin.stance import (
     plan,
     search_region,
 )
+from services.twin.stance_kernel import _box_clear, _foot_ok
 from services.twin.stance_reference import _foot_heights, plan_reference, reachable_reference
 from services.twin.stance_tables import LegalityGrid
 from services.twin.world import LEFT, Foot, Region, Stance, World
@@ -181,3 +183,26 @@ def test_grid_tables_answer_as_the_world_does() -> None:
                 assert bool(box[grid.flat(i, j, h)]) == clear, (i, j, h, n_i, n_j, n_half)
                 heights = _foot_heights(world, region, (i, j))
                 assert bool(index_ok[grid.flat(i, j, h)]) == (h in heights), (i, j, h)
+
+
+def test_kernel_legality_reads_the_grid_tables() -> None:
+    """The compiled search's legality (``stance_kernel``, read from the grid's column sums)
+    answers as ``LegalityGrid``'s byte tables do at every flat index of random grids."""
+    rng = random.Random(13)
+    left = np.array([LEFT[y] for y in range(4)], np.int64)
+    for _ in range(8):
+        world = random_world(rng)
+        region = search_region(world, (Foot(0, 0, 0, 0),), rng.randint(0, 3))
+        grid = LegalityGrid(world, region, rng.choice((None, rng.randint(-1, 5))), 2)
+        r = grid.region
+        bounds = np.array([r.i_min, r.i_max, r.j_min, r.j_max, r.h_max], np.int64)
+        cum = np.ascontiguousarray(grid.column_sums)
+        s_i, s_j, h0, size = grid.stride_i, grid.stride_j, grid.h0, grid.size
+        n_i, n_j, n_half = rng.randint(1, 4), rng.randint(1, 4), rng.randint(0, 4)
+        box = grid.box_clear(n_i, n_j, n_half)
+        feet = [grid.foot_ok(yaw) for yaw in range(4)]
+        for p in range(size):
+            for yaw in range(4):
+                got = _foot_ok(cum, p, yaw, left, s_i, s_j, h0, grid.i0, grid.j0, size, bounds)
+                assert got == bool(feet[yaw][p]), (p, yaw)
+            assert _box_clear(cum, p, n_i, n_j, n_half, s_i, s_j, h0, size) == bool(box[p]), p
