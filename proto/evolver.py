@@ -7,7 +7,7 @@ from typing import Final, Literal
 from pydantic import Field
 
 from proto.lattice import SNAP_FIT_FRESH_N
-from proto.messages import Array, BlockPlacement, Index3, Message, Structure, VoxelGrid
+from proto.messages import BlockPlacement, Cells, Index3, Message, Structure, VoxelGrid
 from proto.planner import ExecutorName, PlanReply, PlanStrategy
 from proto.procedures import JobProcedure, Procedure
 
@@ -67,8 +67,8 @@ class GrowthStep(Message):
 
     rule: str
     patch_id: int
-    added: Array
-    removed: Array
+    added: Cells
+    removed: Cells
     reason: str
 
 
@@ -114,7 +114,7 @@ class EvolveReply(Message):
     voxels_used: int
     scaffold_used: int
     blocks: int
-    scaffold: Array
+    scaffold: Cells
     violations: list[str]
     growth: list[GrowthStep]
     patches: list[PatchGrowth]

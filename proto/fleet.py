@@ -19,7 +19,7 @@ from typing import Final, Literal
 from pydantic import Field
 
 from proto.lattice import PITCH_M, SNAP_FIT_FRESH_N
-from proto.messages import Array, BlockPlacement, Message
+from proto.messages import BlockPlacement, Cells, Message
 from proto.planner import PlanReply
 from proto.procedures import JobProcedure, Procedure
 from proto.twin import RobotEvent
@@ -40,7 +40,7 @@ class Handoff(Message):
     name: str = Field(min_length=1, max_length=64)
     catalog: list[str] = Field(min_length=1)
     pitch_m: float = Field(gt=0.0)
-    cells: Array
+    cells: Cells
     blocks: list[BlockPlacement]
     robots: int = Field(default=1, ge=1, le=64)
     support_mode: SupportMode = "none"

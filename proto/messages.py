@@ -24,15 +24,23 @@ _ALLOWED_DTYPES: Final[frozenset[str]] = frozenset(
 )
 
 
+MAX_ARRAY_BYTES: Final[int] = 256 * 2**20
+"""Cap on one array's declared size on the wire; a payload asking for more is refused before
+anything is allocated (the transport caps a whole message well below this anyway)."""
+
+
 def _array_from_wire(value: Any) -> NDArray[Any]:
     if isinstance(value, np.ndarray):
         return value
     if not isinstance(value, dict) or set(value) != {"dtype", "shape", "data"}:
         raise ValueError("an array is an object with exactly the keys dtype, shape and data")
     dtype, shape, data = value["dtype"], value["shape"], value["data"]
-    if dtype not in _ALLOWED_DTYPES:
+    if not isinstance(dtype, str) or dtype not in _ALLOWED_DTYPES:
         raise ValueError(f"array dtype {dtype!r} is not one of {sorted(_ALLOWED_DTYPES)}")
-    if not isinstance(shape, list | tuple) or not all(isinstance(n, int) and n >= 0 for n in shape):
+    if not isinstance(shape, list | tuple) or not all(
+        type(n) is int and n >= 0
+        for n in shape  # bool is an int subclass: refused too
+    ):
         raise ValueError("array shape must be a list of non-negative integers")
     if isinstance(data, str):  # JSON carries the bytes as base64 (pydantic writes URL-safe)
         try:
@@ -42,7 +50,14 @@ def _array_from_wire(value: Any) -> NDArray[Any]:
     if not isinstance(data, bytes | bytearray):
         raise ValueError("array data must be bytes (base64 in JSON)")
     dt = np.dtype(dtype).newbyteorder("<")
-    expected = int(np.prod(shape, dtype=np.int64)) * dt.itemsize
+    expected = dt.itemsize
+    for n in shape:  # Python ints: a product past 2**64 cannot wrap to a small size
+        expected *= n
+    if expected > MAX_ARRAY_BYTES:
+        raise ValueError(
+            f"array shape {list(shape)} needs {expected:,} bytes, over the cap of "
+            f"{MAX_ARRAY_BYTES:,}"
+        )
     if len(data) != expected:
         raise ValueError(f"array data has {len(data)} bytes, shape {list(shape)} needs {expected}")
     return (
@@ -50,6 +65,17 @@ def _array_from_wire(value: Any) -> NDArray[Any]:
         .astype(dt.newbyteorder("="), copy=True)
         .reshape(tuple(shape))
     )
+
+
+def _cells_from_wire(value: Any) -> NDArray[Any]:
+    array = _array_from_wire(value)
+    if array.size == 0:
+        return array.reshape(0, 3)
+    if array.ndim != 2 or array.shape[1] != 3:
+        raise ValueError(f"cells must be an (n, 3) array of lattice indices, not {array.shape}")
+    if array.dtype.kind not in "iu":
+        raise ValueError(f"cells must be integer lattice indices, not {array.dtype.name}")
+    return array
 
 
 def _array_to_wire(array: NDArray[Any]) -> dict[str, Any]:
@@ -67,6 +93,13 @@ Array = Annotated[
     PlainSerializer(_array_to_wire),
 ]
 """A numpy array field: (dtype, shape, bytes) on the wire."""
+
+Cells = Annotated[
+    NDArray[Any],
+    PlainValidator(_cells_from_wire),
+    PlainSerializer(_array_to_wire),
+]
+"""An (n, 3) integer array of lattice cell indices; any empty array decodes as (0, 3)."""
 
 
 class Message(BaseModel):
@@ -209,7 +242,7 @@ class VoxelGrid(Message):
     origin_m: Vec3
     pitch_m: float = Field(gt=0.0)
     shape: Index3
-    cells: Array
+    cells: Cells
 
     @property
     def n_cells(self) -> int:

@@ -7,7 +7,7 @@ from typing import Final, Literal
 from pydantic import Field
 
 from proto.lattice import SNAP_FIT_FRESH_N
-from proto.messages import Array, Index3, Message, Structure, VoxelGrid
+from proto.messages import Cells, Index3, Message, Structure, VoxelGrid
 from proto.procedures import JobProcedure, Procedure
 
 PatternStrategy = Literal["greedy", "ilp"]
@@ -32,7 +32,7 @@ class PatternReply(Message):
     """
 
     structure: Structure
-    untileable: Array
+    untileable: Cells
     strategy: PatternStrategy
     status: str
     solve_s: float
@@ -55,7 +55,7 @@ class PlanRequest(Message):
     target: VoxelGrid
     name: str = "target"
     strategy: PlanStrategy = "search"
-    scaffold: Array | None = None
+    scaffold: Cells | None = None
     seed: int = Field(default=0, ge=0)
     max_env_steps: int | None = Field(default=None, ge=64)
     node_budget: int = Field(default=20_000, ge=1, le=10_000_000)
@@ -136,7 +136,7 @@ class PatchesRequest(Message):
     planning them: the grid other services work on patch by patch (the evolver, §3.4.2)."""
 
     target: VoxelGrid
-    scaffold: Array | None = None
+    scaffold: Cells | None = None
 
 
 class PatchBox(Message):

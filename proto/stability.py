@@ -14,7 +14,7 @@ from typing import Final, Literal, Self
 from pydantic import Field, model_validator
 
 from proto.lattice import CRUSHING_LOAD_MIN_N, ROBOT_MASS_KG, SNAP_FIT_FRESH_N
-from proto.messages import Array, Index3, Message, Vec3
+from proto.messages import Array, Cells, Index3, Message, Vec3
 from proto.procedures import Procedure
 
 StructureFormat = Literal["lattice", "stablelego", "brickgpt"]
@@ -27,14 +27,14 @@ class BlockCells(Message):
     """One block: its id and its cells, (n, 3) integer lattice indices."""
 
     block_id: str
-    cells: Array
+    cells: Cells
     mass_kg: float | None = Field(default=None, gt=0.0)
 
 
 class Robot(Message):
     """A robot on the structure: the top cells under each 2x1 foot, (2, 3) each (§3.1.5)."""
 
-    feet: tuple[Array, Array]
+    feet: tuple[Cells, Cells]
     com_m: Vec3 | None = Field(default=None, description="centre of mass; None splits 50/50")
     mass_kg: float = Field(default=ROBOT_MASS_KG, gt=0.0)
 
@@ -84,7 +84,7 @@ class BlockVerdict(Message):
     residual_n: float
     max_tension_n: float
     compression_n: float
-    cells: Array
+    cells: Cells
 
 
 class ConnectionUse(Message):
@@ -149,7 +149,7 @@ class LoadMapRequest(Message):
 class LoadMapReply(Message):
     """Largest admissible point load per walkable top cell: cells (n, 3), max_load_n (n,)."""
 
-    cells: Array
+    cells: Cells
     max_load_n: Array
     solve_s: float
 

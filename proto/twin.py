@@ -14,7 +14,7 @@ from typing import Final, Literal
 from pydantic import Field
 
 from proto.lattice import HALF_VOXELS_PER_VOXEL
-from proto.messages import Array, BlockPlacement, Empty, Message, Vec3
+from proto.messages import Array, BlockPlacement, Cells, Empty, Message, Vec3
 from proto.procedures import JobProcedure, Procedure
 
 
@@ -147,7 +147,7 @@ class PathRequest(Message):
     """Walk from ``start`` to a foot stripe (``goal``), on a world of occupied cells (n, 3)
     (i, j, k; k = 0 the ground layer), optionally carrying a block (budget 50,000 nodes)."""
 
-    cells: Array
+    cells: Cells
     start: StanceState
     goal: FootState
     goal_heading_quarter_turns: int | None = Field(default=None, ge=0, le=3)
@@ -175,7 +175,7 @@ class PlaceRequest(Message):
     """Place one block (§4.5): walk from ``start`` carrying it, at world yaw
     ``carried_quarter_turns``, and drop it onto its seat, on a world of occupied cells."""
 
-    cells: Array
+    cells: Cells
     start: StanceState
     block: BlockPlacement
     carried_quarter_turns: int = Field(default=0, ge=0, le=3)
@@ -193,7 +193,7 @@ class PlaceReply(Message):
     walk: list[str]
     n_turns: int
     placed_quarter_turns: int | None
-    landing_cells: Array
+    landing_cells: Cells
     rejected: list[str]
     walks_planned: int
     seconds: float
@@ -207,7 +207,7 @@ class CycleRequest(Message):
     from the pad's level or a voxel above. ``block`` is a Table D.1 block (a chain's members
     one request each)."""
 
-    cells: Array
+    cells: Cells
     robots: list[StanceState] = Field(default_factory=list, max_length=256)
     start: StanceState
     home: StanceState | None = None
@@ -233,7 +233,7 @@ class CycleReply(Message):
     reason: str
     family: str | None
     steps: list[CycleStep]
-    landed_cells: Array
+    landed_cells: Cells
     duration_s: float
     moves: int
     walk_moves: int
@@ -267,7 +267,7 @@ class RobotEvent(Message):
     action: str
     stance: StanceState
     block: int | None
-    cells: Array
+    cells: Cells
 
 
 class BuildReply(Message):

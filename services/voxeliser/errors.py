@@ -4,6 +4,7 @@ VoxeliserError            code, message, field: what the service turns into an E
 ├── MeshFormatError       bytes that no loader reads, an unknown file type, an empty mesh
 ├── ScaleError            a unit or scale that is not a positive finite number
 ├── GridTooLargeError     the grid over the bounding box exceeds the cell cap
+├── MeshTooLargeError     a mesh over the byte, triangle or ray-test budget
 └── UnknownStructureError a benchmark structure name that Table D.3 does not list
 """
 
@@ -28,6 +29,10 @@ class ScaleError(VoxeliserError):
 
 class GridTooLargeError(VoxeliserError):
     code = "grid_too_large"
+
+
+class MeshTooLargeError(VoxeliserError):
+    code = "mesh_too_large"
 
 
 class UnknownStructureError(VoxeliserError):

@@ -20,6 +20,7 @@ from proto.voxeliser import (
     VoxeliseReply,
     VoxeliseRequest,
 )
+from services.voxeliser.errors import GridTooLargeError
 from services.voxeliser.generalisation import GENERALISATION_SPECS
 from services.voxeliser.mesh import TriangleMesh
 from services.voxeliser.meshio import export_mesh, load_mesh, prepare
@@ -39,13 +40,26 @@ def _mesh_for(request: VoxeliseRequest) -> tuple[str, TriangleMesh]:
     return "mesh", load_mesh(request.mesh, request.file_type, request.unit, request.scale)
 
 
+def _max_cells(request: VoxeliseRequest) -> int:
+    """The request's cell cap: it may lower MAX_GRID_CELLS, never raise it."""
+    if request.max_cells is None:
+        return MAX_GRID_CELLS
+    if request.max_cells > MAX_GRID_CELLS:
+        raise GridTooLargeError(
+            f"max_cells {request.max_cells:,} is over the service's cap of {MAX_GRID_CELLS:,}",
+            field="max_cells",
+        )
+    return request.max_cells
+
+
 def handle_voxelise(request: VoxeliseRequest) -> VoxeliseReply:
     """Load (or generate), clean and voxelise one mesh at the 75 mm pitch."""
+    max_cells = _max_cells(request)
     t0 = time.perf_counter()
     source, mesh = _mesh_for(request)
     prepared = prepare(mesh)
     t1 = time.perf_counter()
-    result = voxelise(prepared.mesh, max_cells=request.max_cells or MAX_GRID_CELLS)
+    result = voxelise(prepared.mesh, max_cells=max_cells)
     t2 = time.perf_counter()
     origin = tuple(float(v) for v in result.origin_m)
     shape = tuple(int(n) for n in result.shape)

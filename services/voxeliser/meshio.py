@@ -24,11 +24,29 @@ import trimesh
 from numpy.typing import NDArray
 
 from proto.voxeliser import UNIT_TO_M
-from services.voxeliser.errors import MeshFormatError, ScaleError, VoxeliserError
+from services.voxeliser.errors import (
+    MeshFormatError,
+    MeshTooLargeError,
+    ScaleError,
+    VoxeliserError,
+)
 from services.voxeliser.mesh import TriangleMesh
 
 SUPPORTED_FILE_TYPES: Final[frozenset[str]] = frozenset({"stl", "obj", "ply", "off", "glb"})
 """File types :func:`load_mesh` reads (lower case, no dot)."""
+
+MAX_MESH_BYTES: Final[int] = 64 * 2**20
+"""Cap on a mesh file's size. A binary STL of MAX_MESH_TRIANGLES is 50 MB; past this a text
+format takes trimesh tens of seconds to parse, longer than any caller waits."""
+
+MAX_MESH_TRIANGLES: Final[int] = 1_000_000
+"""Cap on a loaded mesh's triangles. Table D.3's meshes have at most ~10^3 and a 75 mm grid of
+MAX_GRID_CELLS cannot resolve more than ~10^5; cleaning a million takes about a second."""
+
+MAX_ABS_COORDINATE_M: Final[float] = 1e9
+"""Cap on any vertex coordinate's magnitude, metres (after the unit and scale). Far past any
+site (and past UTM coordinates), it keeps every difference and cross product of coordinates
+finite, so an absurd file is refused here instead of overflowing in the arithmetic."""
 
 
 _GLTF_Y_UP_TO_Z_UP: Final[NDArray[np.float64]] = np.array(
@@ -77,6 +95,11 @@ def load_mesh(
             data = pathlib.Path(source).read_bytes()
         except OSError as exc:
             raise MeshFormatError(f"cannot read mesh file {source}: {exc}", field="mesh") from exc
+    if len(data) > MAX_MESH_BYTES:
+        raise MeshTooLargeError(
+            f"the mesh file is {len(data):,} bytes, over the cap of {MAX_MESH_BYTES:,}",
+            field="mesh",
+        )
     try:
         vertices, faces = _parse(data, kind)
     except VoxeliserError:
@@ -85,7 +108,14 @@ def load_mesh(
         # The one place loader failures are translated: trimesh raises anything from ValueError
         # to KeyError or struct.error on bad bytes, none of which should reach the service.
         raise MeshFormatError(f"cannot parse the bytes as {kind}: {exc}", field="mesh") from exc
-    mesh = TriangleMesh(vertices_m=vertices * factor, faces=faces)
+    if faces.shape[0] > MAX_MESH_TRIANGLES:
+        raise MeshTooLargeError(
+            f"the mesh has {faces.shape[0]:,} triangles, over the cap of {MAX_MESH_TRIANGLES:,}; "
+            "simplify it first",
+            field="mesh",
+        )
+    with np.errstate(over="ignore"):  # an overflow becomes inf, which validate_mesh refuses
+        mesh = TriangleMesh(vertices_m=vertices * factor, faces=faces)
     validate_mesh(mesh)
     return mesh
 
@@ -109,8 +139,8 @@ def export_mesh(mesh: TriangleMesh, file_type: str) -> bytes:
 
 
 def validate_mesh(mesh: TriangleMesh) -> None:
-    """Raise MeshFormatError (field "mesh") unless the mesh has faces, finite coordinates and
-    face indices that name existing vertices."""
+    """Raise MeshFormatError (field "mesh") unless the mesh has faces, finite coordinates no
+    larger than MAX_ABS_COORDINATE_M and face indices that name existing vertices."""
     vertices, faces = mesh.vertices_m, mesh.faces
     if vertices.ndim != 2 or vertices.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3:
         raise MeshFormatError(
@@ -121,6 +151,13 @@ def validate_mesh(mesh: TriangleMesh) -> None:
         raise MeshFormatError("the mesh has no triangles", field="mesh")
     if not np.isfinite(vertices).all():
         raise MeshFormatError("the mesh has non-finite vertex coordinates", field="mesh")
+    largest_m = float(np.abs(vertices).max()) if vertices.size else 0.0
+    if largest_m > MAX_ABS_COORDINATE_M:
+        raise MeshFormatError(
+            f"a vertex lies {largest_m:.3g} m from the origin, past the limit of "
+            f"{MAX_ABS_COORDINATE_M:g} m: check the unit or scale",
+            field="mesh",
+        )
     if faces.min() < 0 or faces.max() >= vertices.shape[0]:
         raise MeshFormatError("a face refers to a vertex that does not exist", field="mesh")
 

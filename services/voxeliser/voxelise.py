@@ -24,7 +24,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from proto.lattice import PITCH_M
-from services.voxeliser.errors import GridTooLargeError, MeshFormatError, ScaleError
+from services.voxeliser.errors import (
+    GridTooLargeError,
+    MeshFormatError,
+    MeshTooLargeError,
+    ScaleError,
+)
 from services.voxeliser.mesh import TriangleMesh
 from services.voxeliser.meshio import PreparedMesh
 
@@ -32,6 +37,12 @@ MAX_GRID_CELLS: Final[int] = 4_000_000
 """Cap on nx * ny * nz. Table D.3's structures need at most ~10^4 occupied cells and the
 notes' meshes at most ~2 * 10^5 grid cells; a grid past this cap almost always means the
 file's units or scale are wrong, and voxelising it would cost seconds and hundreds of MB."""
+
+MAX_RAY_TESTS: Final[int] = 16_000_000
+"""Cap on (triangle, grid line) candidate tests over the three axes, counted before any is
+run. Table D.3's meshes need at most ~3 * 10^4 and a clean surface on a full MAX_GRID_CELLS
+grid ~10^6; past the cap the triangles overlap many times or are slivers whose bounding boxes
+span the grid, and rasterising them would take minutes and gigabytes (every hit is kept)."""
 
 CANDIDATE_CHUNK: Final[int] = 1 << 20
 """Upper bound on (triangle, grid line) candidate tests evaluated in one numpy pass; it bounds
@@ -113,13 +124,17 @@ def plan_grid(
 
 
 def voxelise(
-    mesh: TriangleMesh, pitch_m: float = PITCH_M, max_cells: int = MAX_GRID_CELLS
+    mesh: TriangleMesh,
+    pitch_m: float = PITCH_M,
+    max_cells: int = MAX_GRID_CELLS,
+    max_ray_tests: int = MAX_RAY_TESTS,
 ) -> VoxelResult:
     """Voxelise a mesh in metres at pitch_m by three-axis parity and a 2-of-3 majority.
 
     The mesh should come from services.voxeliser.meshio.prepare (see voxelise_prepared):
     parity counts a same-orientation duplicate face twice, and a double-sided mesh encloses
-    nothing. Raises as plan_grid does.
+    nothing. Raises as plan_grid does, and MeshTooLargeError (field "mesh") when the
+    rasteriser would run more than max_ray_tests candidate tests.
     """
     origin_m, shape = plan_grid(mesh, pitch_m, max_cells)
     # Grid units with cell centres on the integers. Converted per vertex, before the faces
@@ -127,6 +142,16 @@ def voxelise(
     # each: the shared-edge exactness depends on it.
     local = (mesh.vertices_m - origin_m) / pitch_m - 0.5
     corners = local[mesh.faces]
+    n_tests = sum(
+        int(_grid_lines(corners, shape, axis)[-1].sum(dtype=np.int64)) for axis in range(3)
+    )
+    if n_tests > max_ray_tests:
+        raise MeshTooLargeError(
+            f"voxelising the mesh would take {n_tests:,} triangle-ray tests, over the budget "
+            f"of {max_ray_tests:,}: its {mesh.n_triangles:,} triangles overlap many times or "
+            "are slivers spanning the grid; simplify or remesh it",
+            field="mesh",
+        )
     inside = [_axis_parity(corners, shape, axis) for axis in range(3)]
     votes = inside[0].view(np.uint8) + inside[1].view(np.uint8) + inside[2].view(np.uint8)
     occupancy = votes >= 2
@@ -174,6 +199,33 @@ def voxelise_prepared(
     return dataclasses.replace(result, warnings=prepared.report.warnings + result.warnings)
 
 
+def _grid_lines(
+    corners: NDArray[np.float64], shape: tuple[int, int, int], axis: int
+) -> tuple[
+    NDArray[np.float64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]
+]:
+    """The grid lines along ``axis`` inside each triangle's projected bounding box.
+
+    corners: (m, 3, 3) float64 in grid units. Returns (area2 (m,): twice the signed projected
+    area, u_lo, v_lo, span_v, n_candidates (m,) int64: the first line in u and v, the lines
+    in v, and the candidate tests); an edge-on face (zero projected area) has no candidates,
+    since a ray along its plane neither enters nor leaves through it.
+    """
+    u, v = (axis + 1) % 3, (axis + 2) % 3
+    n_u, n_v = shape[u], shape[v]
+    pu, pv = corners[:, :, u], corners[:, :, v]
+    area2 = (pu[:, 1] - pu[:, 0]) * (pv[:, 2] - pv[:, 0]) - (pv[:, 1] - pv[:, 0]) * (
+        pu[:, 2] - pu[:, 0]
+    )
+    u_lo = np.maximum(np.ceil(pu.min(axis=1)), 0.0).astype(np.int64)
+    u_hi = np.minimum(np.floor(pu.max(axis=1)), n_u - 1).astype(np.int64)
+    v_lo = np.maximum(np.ceil(pv.min(axis=1)), 0.0).astype(np.int64)
+    v_hi = np.minimum(np.floor(pv.max(axis=1)), n_v - 1).astype(np.int64)
+    span_v = np.maximum(v_hi - v_lo + 1, 0)
+    n_candidates = np.where(area2 != 0.0, np.maximum(u_hi - u_lo + 1, 0) * span_v, 0)
+    return area2, u_lo, v_lo, span_v, n_candidates
+
+
 def _axis_parity(
     corners: NDArray[np.float64], shape: tuple[int, int, int], axis: int
 ) -> NDArray[np.bool_]:
@@ -185,18 +237,8 @@ def _axis_parity(
     u, v = (axis + 1) % 3, (axis + 2) % 3
     n_u, n_v, n_a = shape[u], shape[v], shape[axis]
     pu, pv, pw = corners[:, :, u], corners[:, :, v], corners[:, :, axis]
-    area2 = (pu[:, 1] - pu[:, 0]) * (pv[:, 2] - pv[:, 0]) - (pv[:, 1] - pv[:, 0]) * (
-        pu[:, 2] - pu[:, 0]
-    )
-    # The grid lines inside each triangle's 2-D bounding box; edge-on faces (zero projected
-    # area) are skipped, since a ray along their plane neither enters nor leaves through them.
-    u_lo = np.maximum(np.ceil(pu.min(axis=1)), 0.0).astype(np.int64)
-    u_hi = np.minimum(np.floor(pu.max(axis=1)), n_u - 1).astype(np.int64)
-    v_lo = np.maximum(np.ceil(pv.min(axis=1)), 0.0).astype(np.int64)
-    v_hi = np.minimum(np.floor(pv.max(axis=1)), n_v - 1).astype(np.int64)
-    span_v = np.maximum(v_hi - v_lo + 1, 0)
-    n_candidates = np.maximum(u_hi - u_lo + 1, 0) * span_v
-    live = (area2 != 0.0) & (n_candidates > 0)
+    area2, u_lo, v_lo, span_v, n_candidates = _grid_lines(corners, shape, axis)
+    live = n_candidates > 0
     pu, pv, pw, area2 = pu[live], pv[live], pw[live], area2[live]
     u_lo, v_lo, span_v, n_candidates = u_lo[live], v_lo[live], span_v[live], n_candidates[live]
     front = area2 > 0.0
