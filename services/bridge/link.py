@@ -301,28 +301,30 @@ class Link:
     def _connect(self, config: RobotConfig) -> Iterator[ClientConnection]:
         """An open WebSocket to the robot, with its token; _LinkLost when there is none."""
         headers = {TOKEN_HEADER: f"Bearer {config.token}", SESSION_HEADER: self.session_id}
-        opening = connect(
-            config.url, additional_headers=headers, open_timeout=settings.CONNECT_TIMEOUT_S,
-            ping_interval=None, compression=None, proxy=None, close_timeout=1.0, legacy=False,
-        )  # fmt: skip
         try:
-            conn = opening.__enter__()
+            conn = connect(
+                config.url, additional_headers=headers, open_timeout=settings.CONNECT_TIMEOUT_S,
+                ping_interval=None, compression=None, proxy=None, close_timeout=1.0,
+            )  # fmt: skip
         except InvalidStatus as exc:
             status = exc.response.status_code
-            reason = f"refused by the robot: HTTP {status}"
-            if status in (HTTPStatus.UNAUTHORIZED, HTTPStatus.FORBIDDEN):
-                reason += " (wrong or missing token)"
+            if HTTPStatus.MULTIPLE_CHOICES <= status < HTTPStatus.BAD_REQUEST:
+                # The sync client never follows a redirect: connect only where it says.
+                where = exc.response.headers.get("Location", "?")
+                reason = f"{config.url} redirected to {where}: not followed"
+            else:
+                reason = f"refused by the robot: HTTP {status}"
+                if status in (HTTPStatus.UNAUTHORIZED, HTTPStatus.FORBIDDEN):
+                    reason += " (wrong or missing token)"
             logger().warning("bridge_refused", robot=config.name, url=config.url, status=status)
             self.on_event(config.name, "refused", detail=reason)
             raise _LinkLost(reason) from exc
         except (OSError, InvalidHandshake, InvalidURI, TimeoutError) as exc:
             raise _LinkLost(f"cannot connect to {config.url}: {type(exc).__name__}: {exc}") from exc
         try:
-            if opening.uri != config.url:  # followed a redirect: connect only where it says
-                raise _LinkLost(f"{config.url} redirected to {opening.uri}: not followed")
             yield conn
         finally:
-            opening.__exit__(None, None, None)
+            conn.close()
 
     def _hello(self, conn: ClientConnection) -> None:
         """The robot's HELLO: what it finished while the link was down is acknowledged."""
