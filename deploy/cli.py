@@ -20,6 +20,7 @@ from deploy import (
     cli_planner,
     cli_site,
     cli_stability,
+    cli_studio,
     cli_twin,
     cli_voxel,
 )
@@ -54,6 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
     cli_twin.add_commands(subs)
     cli_fleet.add_commands(subs)
     cli_bridge.add_commands(subs)
+    cli_studio.add_commands(subs)
     p = add_command(
         subs,
         "demo",

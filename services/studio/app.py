@@ -1,0 +1,657 @@
+"""The studio: a viser page where the pipeline runs, a client of the services like any other.
+
+``Studio(client)`` opens a viser server on 127.0.0.1 (a free port unless one is named) and
+builds the page: a benchmark structure (or an uploaded mesh) voxelised by the voxeliser; a
+block pattern from the planner analysed by the stability service at the T_snap of a slider,
+each block on the green-to-magenta verdict ramp with an inspector; a plan job with its
+progress bar; and a build timeline (step slider, Play, Pause, speed): the twin's build of
+the plan, move by move, the robots (drawn simplified: two foot pads and a body) walking and
+the blocks appearing as they are placed, or the planned blocks one per step when no twin is
+up. Every number on the page came back over the bus; the studio computes none.
+
+Threads: viser runs button callbacks on its thread pool. One action runs at a time (``busy``
+in ``state``); a click while another action runs is answered with a message, not queued.
+Playback runs on a thread of its own, bounded by the timeline's steps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+from pathlib import PurePath
+from typing import Any, Final, Literal
+
+import numpy as np
+import viser
+from numpy.typing import NDArray
+
+from deploy.site import free_loopback_port
+from proto import codec
+from proto.client import Client
+from proto.errors import LatticeTwinError, ServiceUnavailable
+from proto.evolver import SUPPORTS, SupportsRequest
+from proto.lattice import SNAP_FIT_FRESH_N
+from proto.messages import Empty, Progress, Structure, VoxelGrid
+from proto.planner import PATTERN, PLAN, PatternRequest, PlanReply, PlanRequest
+from proto.stability import ANALYSE, AnalyseReply, AnalyseRequest, SolveSettings, StructureInput
+from proto.twin import BUILD, BuildReply, BuildRequest, RobotEvent
+from proto.voxeliser import MESH_FILE_TYPES, STRUCTURES, VOXELISE, VoxeliseReply, VoxeliseRequest
+from services.studio.scene import (
+    LOADED_RGB,
+    SELECTED_RGB,
+    BlockCells,
+    block_order_steps,
+    box_mesh,
+    cell_centres_m,
+    event_steps,
+    focus_block,
+    inspector_markdown,
+    placed_scales,
+    robot_boxes,
+    stances_at,
+    structure_blocks,
+    verdict_blocks,
+    verdict_colours,
+    verdict_summary,
+    with_placed_extras,
+)
+
+DEFAULT_HOST: Final[str] = "127.0.0.1"
+"""The studio binds to loopback unless told otherwise (viser's own default is 0.0.0.0)."""
+
+DEFAULT_STRUCTURE: Final[str] = "simple-bench"
+"""The benchmark the dropdown opens on: the smallest full benchmark of Table D.3."""
+
+PATTERN_STRATEGIES: Final[tuple[str, ...]] = ("greedy", "ilp")
+"""The planner's block patterns (§3.2.2): greedy layer by layer, or the staggered MIP."""
+
+SUPPORT_MODES: Final[tuple[str, ...]] = ("tree", "columns")
+"""The evolver's support material (§3.2.1): a branching tree or simple columns."""
+
+PATTERN_TIME_LIMIT_S: Final[float] = 10.0
+"""Time limit of the pattern MIP (the demo's; small benchmarks solve in about a second)."""
+
+PLAN_TIMEOUT_S: Final[float] = 900.0
+"""How long the studio follows a plan job before giving up (the demo's job timeout)."""
+
+T_SNAP_RANGE_N: Final[tuple[float, float, float]] = (1.0, 100.0, 1.0)
+"""T_snap slider (min, max, step) in newtons; the thesis sweeps 4 to 400 N (Figs. 3.6, 3.7)."""
+
+DEFAULT_SPEED_STEPS_PER_S: Final[float] = 10.0
+"""Playback speed the build timeline opens on: robot moves (or blocks) per second."""
+
+MIN_SPEED_STEPS_PER_S: Final[float] = 0.1
+MIN_TICK_S: Final[float] = 0.05
+"""Playback redraws at most 20 times a second; faster speeds advance several steps a tick."""
+
+MESH_UNITS: Final[tuple[str, ...]] = ("mm", "cm", "m", "in")
+"""Units an uploaded mesh may be in (STL carries none)."""
+
+Stage = Literal["empty", "loaded", "analysed", "planned"]
+
+
+def _set_value(handle: Any, value: float) -> None:
+    """Set a GUI input's value from the server (viser's typed property reads as read-only
+    to mypy through its props mixins)."""
+    handle.value = value
+
+
+@dataclasses.dataclass(frozen=True)
+class StudioState:
+    """What the page shows, for tests and tools; a snapshot, replaced on every change.
+
+    stage: how far the pipeline has run. n_cells: voxels drawn. n_blocks: blocks of the
+    layout (analysed) or the plan (planned). failing: blocks the last verdict fails.
+    support_voxels: support material the evolver added under the analysed layout.
+    t_snap_n: the T_snap of the last verdict, newtons. plan_fraction: the plan job's progress,
+    0..1. timeline: "robots" when the twin built the plan (a step is one robot move), "blocks"
+    when no twin is up (a step is one block). step: where the timeline is, of n_steps; placed:
+    blocks standing at that step. busy: the running action, or "". message: the last outcome
+    in words; error: the last failure, or "".
+    """
+
+    stage: Stage = "empty"
+    structure: str = ""
+    n_cells: int = 0
+    n_blocks: int = 0
+    failing: int = 0
+    support_voxels: int = 0
+    t_snap_n: float = SNAP_FIT_FRESH_N
+    plan_fraction: float = 0.0
+    buildable: bool | None = None
+    timeline: Literal["", "robots", "blocks"] = ""
+    step: int = 0
+    n_steps: int = 0
+    placed: int = 0
+    playing: bool = False
+    busy: str = ""
+    message: str = ""
+    error: str = ""
+
+
+class Studio:
+    """The studio page over one bus client. ``stop`` ends playback and the web server.
+
+    host, port: where the page is served (port None: a free one). structure: the benchmark the
+    dropdown opens on. plan_timeout_s: how long a plan job is followed, seconds.
+    """
+
+    def __init__(
+        self,
+        client: Client,
+        host: str = DEFAULT_HOST,
+        port: int | None = None,
+        structure: str = DEFAULT_STRUCTURE,
+        plan_timeout_s: float = PLAN_TIMEOUT_S,
+    ) -> None:
+        self.client = client
+        self.plan_timeout_s = plan_timeout_s
+        self._state = StudioState()
+        self._state_lock = threading.Lock()
+        self._action = threading.Lock()
+        self._stop_play = threading.Event()
+        self._player: threading.Thread | None = None
+        self._grid: VoxelGrid | None = None
+        self._layout: Structure | None = None
+        self._verdict: AnalyseReply | None = None
+        self._drawn: BlockCells | None = None
+        self._colours: NDArray[np.uint8] | None = None
+        self._mesh: viser.BatchedMeshHandle | None = None
+        self._robots: viser.BatchedMeshHandle | None = None
+        self._events: list[RobotEvent] = []
+        self._block_steps: NDArray[np.int64] = np.zeros(0, dtype=np.int64)
+        self._n_planned = 0
+        listing = client.call(STRUCTURES, Empty()).structures
+        names = [s.name for s in listing if s.collection == "table-d3"] or [DEFAULT_STRUCTURE]
+        self.server = viser.ViserServer(
+            host=host, port=port if port is not None else free_loopback_port(), verbose=False
+        )
+        self.server.gui.configure_theme(control_width="large", show_share_button=False)
+        self._build_gui(names, structure if structure in names else names[0])
+
+    # -- the page ------------------------------------------------------------------------
+
+    def _build_gui(self, names: list[str], initial: str) -> None:
+        gui = self.server.gui
+        self._status = gui.add_markdown("Pick a structure and press **Load**.")
+        with gui.add_folder("Structure"):
+            self._structure = gui.add_dropdown("Benchmark", names, initial_value=initial)
+            load = gui.add_button("Load")
+            self._unit = gui.add_dropdown("Mesh unit", MESH_UNITS, initial_value="mm")
+            upload = gui.add_upload_button("Upload mesh", mime_type="*/*")
+        with gui.add_folder("Stability"):
+            self._pattern = gui.add_dropdown("Pattern", PATTERN_STRATEGIES, initial_value="greedy")
+            lo, hi, step = T_SNAP_RANGE_N
+            self._t_snap = gui.add_slider("T_snap (N)", lo, hi, step, SNAP_FIT_FRESH_N)
+            analyse = gui.add_button("Analyse")
+            self._support_mode = gui.add_dropdown("Supports", SUPPORT_MODES, initial_value="tree")
+            supports = gui.add_button("Add supports")
+            self._inspector = gui.add_markdown("No verdict yet.")
+        with gui.add_folder("Plan"):
+            plan = gui.add_button("Plan")
+            self._progress = gui.add_progress_bar(0.0)
+        with gui.add_folder("Build"):
+            self._step = gui.add_slider("Step", 0, 1, 1, 0, disabled=True)
+            play = gui.add_button("Play")
+            pause = gui.add_button("Pause")
+            self._speed = gui.add_number(
+                "Speed (moves/s)", DEFAULT_SPEED_STEPS_PER_S, min=0.5, max=200.0, step=0.5
+            )
+
+        @load.on_click
+        def _(_: viser.GuiEvent[Any]) -> None:
+            self._run("load", lambda: self.load(self._structure.value))
+
+        @upload.on_upload
+        def _(_: viser.GuiEvent[Any]) -> None:
+            file = upload.value
+            self._run("upload", lambda: self.load_mesh(file.content, file.name, self._unit.value))
+
+        @analyse.on_click
+        def _(_: viser.GuiEvent[Any]) -> None:
+            self._run("analyse", self.analyse)
+
+        @self._t_snap.on_update
+        def _(_: viser.GuiEvent[Any]) -> None:
+            if self._layout is not None and self.state.stage == "analysed":
+                self._run("analyse", self._reanalyse, quiet=True)
+
+        @supports.on_click
+        def _(_: viser.GuiEvent[Any]) -> None:
+            self._run("supports", self.add_supports)
+
+        @plan.on_click
+        def _(_: viser.GuiEvent[Any]) -> None:
+            self._run("plan", self.plan)
+
+        @play.on_click
+        def _(_: viser.GuiEvent[Any]) -> None:
+            self.play()
+
+        @pause.on_click
+        def _(_: viser.GuiEvent[Any]) -> None:
+            self.pause()
+
+        @self._step.on_update
+        def _(event: viser.GuiEvent[Any]) -> None:
+            if event.client is not None:  # a drag in the page, not our own playback
+                self.pause()
+                self._show_step(int(self._step.value))
+
+    @property
+    def url(self) -> str:
+        """The page's address, http://HOST:PORT."""
+        return f"http://{self.server.get_host()}:{self.server.get_port()}"
+
+    @property
+    def state(self) -> StudioState:
+        with self._state_lock:
+            return self._state
+
+    def _set(self, **changes: Any) -> StudioState:
+        with self._state_lock:
+            self._state = dataclasses.replace(self._state, **changes)
+            state = self._state
+        text = f"**Error:** {state.error}" if state.error else state.message
+        busy = f"*{state.busy}…*\n\n" if state.busy else ""
+        self._status.content = busy + (text or " ")
+        return state
+
+    def _run(self, name: str, action: Any, quiet: bool = False) -> None:
+        """Run one action unless another is running; its failure becomes the page's error."""
+        if not self._action.acquire(blocking=False):
+            if not quiet:
+                self._set(message=f"busy with {self.state.busy}; try again when it ends")
+            return
+        try:
+            self._set(busy=name, error="")
+            action()
+        except LatticeTwinError as exc:
+            self._set(error=f"{name}: {exc}")
+        finally:
+            self._set(busy="")
+            self._action.release()
+
+    # -- actions: each a client call (or job) and a redraw ---------------------------------
+
+    def load(self, name: str) -> None:
+        """Voxelise a benchmark structure (Table D.3) and show its cells."""
+        self._show_grid(self.client.call(VOXELISE, VoxeliseRequest(structure=name)), name)
+
+    def load_mesh(self, content: bytes, file_name: str, unit: str) -> None:
+        """Voxelise an uploaded mesh (its type from the file name) and show its cells."""
+        suffix = PurePath(file_name).suffix.lower().lstrip(".")
+        if suffix not in MESH_FILE_TYPES:
+            self._set(error=f"{file_name}: not one of {', '.join(MESH_FILE_TYPES)}")
+            return
+        request = VoxeliseRequest(mesh=content, file_type=suffix, unit=unit)
+        self._show_grid(self.client.call(VOXELISE, request), PurePath(file_name).stem)
+
+    def analyse(self) -> None:
+        """Pattern the loaded cells (planner) and analyse the layout (stability)."""
+        if self._grid is None:
+            self._set(message="load a structure first")
+            return
+        pattern = self.client.call(
+            PATTERN,
+            PatternRequest(
+                target=self._grid,
+                name=self.state.structure,
+                strategy=self._pattern.value,
+                time_limit_s=PATTERN_TIME_LIMIT_S,
+            ),
+        )
+        self._layout = pattern.structure
+        self._set(support_voxels=0)
+        self._reanalyse()
+        untileable = int(pattern.untileable.shape[0])
+        if untileable:
+            self._set(message=f"{self.state.message}; {untileable} cells no block covers")
+
+    def _reanalyse(self) -> None:
+        """The current layout's verdict at the slider's T_snap, again until the slider rests."""
+        assert self._layout is not None
+        for _ in range(8):  # bounded: a slider dragged during a solve is caught up
+            t_snap_n = float(self._t_snap.value)
+            reply = self._verdict_of(self._layout, t_snap_n)
+            blocks = verdict_blocks(reply)
+            self._verdict = reply
+            self._events = []
+            self._show_robots(0)
+            self._draw(blocks, verdict_colours(blocks, reply), np.ones(len(blocks.cells)))
+            focus = focus_block(reply)
+            if focus is not None:
+                self._inspect(focus.block_id)
+            self._set(
+                stage="analysed",
+                n_blocks=blocks.n_blocks,
+                n_cells=len(blocks.cells),
+                failing=len(reply.failing),
+                t_snap_n=t_snap_n,
+                step=0,
+                n_steps=0,
+                message=f"{self._pattern.value} layout: {verdict_summary(reply, t_snap_n)}",
+            )
+            if float(self._t_snap.value) == t_snap_n:
+                return
+
+    def add_supports(self) -> None:
+        """Support blocks under the analysed layout from the evolver (§3.2.1: simple columns
+        or a tree) until the verdict clears; the supported layout analysed again."""
+        if self._layout is None or self.state.stage != "analysed":
+            self._set(message="analyse a layout first")
+            return
+        mode = self._support_mode.value
+        reply = self.client.call(
+            SUPPORTS,
+            SupportsRequest(
+                structure=self._layout,
+                mode=mode,
+                t_snap_n=float(self._t_snap.value),
+            ),
+        )
+        blocks = [*self._layout.blocks, *reply.supports]
+        self._layout = self._layout.model_copy(update={"blocks": blocks})
+        self._reanalyse()
+        self._set(
+            support_voxels=self.state.support_voxels + reply.support_voxels,
+            message=(
+                f"{self.state.message}; {reply.support_voxels} support voxels by {mode} "
+                f"({reply.fraction:.0%} of the structure)"
+                + ("" if reply.stable else f", still failing: {reply.reason}")
+            ),
+        )
+
+    def set_t_snap(self, t_snap_n: float) -> None:
+        """Move the T_snap slider (newtons), as a drag in the page does: an analysed layout
+        is analysed again at the new capacity."""
+        _set_value(self._t_snap, t_snap_n)
+
+    def plan(self) -> None:
+        """The planner's ``plan`` job (search), its progress on the bar; the plan's final
+        structure analysed for its colours; then the twin's ``build`` job on the plan's blocks
+        for the robots' timeline (blocks one per step when no twin is up)."""
+        if self._grid is None:
+            self._set(message="load a structure first")
+            return
+        t_snap_n = float(self._t_snap.value)
+        request = PlanRequest(
+            target=self._grid, name=self.state.structure, strategy="search", t_snap_n=t_snap_n
+        )
+        self._progress.animated = True
+
+        def on_progress(p: Progress) -> None:
+            _set_value(self._progress, round(100.0 * p.fraction_done, 1))
+            self._set(plan_fraction=p.fraction_done, message=f"{p.stage}: {p.message}")
+
+        try:
+            reply: PlanReply = self.client.run_job(
+                PLAN, request, timeout_s=self.plan_timeout_s, on_progress=on_progress
+            )
+            blocks = structure_blocks(reply.structure)
+            verdict = self._verdict_of(reply.structure, t_snap_n)
+            try:
+                build: BuildReply | None = self.client.run_job(
+                    BUILD,
+                    BuildRequest(name=self.state.structure, blocks=list(reply.structure.blocks)),
+                    timeout_s=self.plan_timeout_s,
+                    on_progress=on_progress,
+                )
+            except ServiceUnavailable:
+                build = None
+        finally:
+            self._progress.animated = False
+        _set_value(self._progress, 100.0)
+        self._events = list(build.events) if build is not None else []
+        self._n_planned = blocks.n_blocks
+        if build is not None:  # the climb plates the robots lay join the drawing
+            placed = [e.cells for e in self._events]
+            blocks = with_placed_extras(blocks, placed)
+            self._block_steps = event_steps(blocks, placed)
+        else:
+            self._block_steps = block_order_steps(blocks)
+        n_steps = len(self._events) if build is not None else blocks.n_blocks
+        self._verdict = verdict
+        self._draw(
+            blocks, verdict_colours(blocks, verdict), placed_scales(blocks, self._block_steps, 0)
+        )
+        focus = focus_block(verdict)
+        if focus is not None:
+            self._inspect(focus.block_id)
+        self._step.max = max(1, n_steps)
+        _set_value(self._step, 0)
+        self._step.disabled = False
+        robots = f"{build.total_moves} robot moves" if build is not None else "no twin up"
+        self._set(
+            stage="planned",
+            n_blocks=self._n_planned,
+            n_cells=len(blocks.cells),
+            failing=len(verdict.failing),
+            t_snap_n=t_snap_n,
+            plan_fraction=1.0,
+            buildable=reply.buildable,
+            timeline="robots" if build is not None else "blocks",
+            step=0,
+            n_steps=n_steps,
+            placed=0,
+            message=(
+                f"plan: {reply.blocks} blocks, coverage {reply.coverage:.0%}, "
+                f"{'buildable' if reply.buildable else f'NOT buildable ({reply.cause})'}; "
+                f"{robots}; press Play"
+            ),
+        )
+        self._show_robots(0)
+
+    def set_speed(self, steps_per_s: float) -> None:
+        """Set the playback speed box: timeline steps (robot moves, or blocks) per second."""
+        _set_value(self._speed, steps_per_s)
+
+    def play(self) -> None:
+        """Play the build timeline at the speed box's rate, from the start when finished."""
+        state = self.state
+        if state.stage != "planned":
+            self._set(message="plan a build first")
+            return
+        if self._player is not None and self._player.is_alive():
+            return
+        if state.step >= state.n_steps:
+            self._show_step(0)
+        self._stop_play.clear()
+        self._set(playing=True)
+        self._player = threading.Thread(target=self._play_loop, name="studio-play", daemon=True)
+        self._player.start()
+
+    def pause(self) -> None:
+        """Stop playback where it is."""
+        self._stop_play.set()
+        player = self._player
+        if player is not None and player is not threading.current_thread():
+            player.join(timeout=5.0)
+        self._set(playing=False)
+
+    def _play_loop(self) -> None:
+        for _ in range(self.state.n_steps + 1):  # bounded: every tick advances a step or more
+            speed = max(float(self._speed.value), MIN_SPEED_STEPS_PER_S)
+            tick_s = max(1.0 / speed, MIN_TICK_S)
+            if self._stop_play.wait(tick_s):
+                break
+            step = min(self.state.step + max(1, round(speed * tick_s)), self.state.n_steps)
+            self._show_step(step)
+            if step >= self.state.n_steps:
+                break
+        self._set(playing=False)
+
+    def _show_step(self, step: int) -> None:
+        """Show the build at timeline ``step``: the blocks placed by then (scale 0 for the
+        rest) and the robots where they stand."""
+        if self._drawn is None or self._mesh is None or self.state.stage != "planned":
+            return
+        step = max(0, min(step, self.state.n_steps))
+        scales = placed_scales(self._drawn, self._block_steps, step)
+        self._mesh.batched_scales = scales
+        if int(self._step.value) != step:
+            _set_value(self._step, step)
+        placed = int(np.sum(self._block_steps[: self._n_planned] <= step))
+        self._show_robots(step)
+        moves = f", move {step} of {self.state.n_steps}" if self._events else ""
+        plates = int(np.sum(self._block_steps[self._n_planned :] <= step))
+        plates_text = f", {plates} climb plates" if plates else ""
+        self._set(
+            step=step,
+            placed=placed,
+            message=f"build: {placed} of {self._n_planned} blocks placed{plates_text}{moves}",
+        )
+
+    def _show_robots(self, step: int) -> None:
+        """Draw the twin's robots as they stand after ``step`` events (none without a twin)."""
+        if self._robots is not None:
+            self._robots.remove()
+            self._robots = None
+        if not self._events or self._grid is None:
+            return
+        n_robots = 1 + max(e.robot for e in self._events)
+        stances = stances_at(
+            [e.stance for e in self._events], [e.robot for e in self._events], n_robots, step
+        )
+        positions, scales, colours = robot_boxes(stances, self._grid.origin_m, self._grid.pitch_m)
+        vertices, faces = box_mesh(self._grid.pitch_m)
+        self._robots = self.server.scene.add_batched_meshes_simple(
+            "/robots",
+            vertices,
+            faces,
+            batched_wxyzs=np.tile(np.array([1.0, 0.0, 0.0, 0.0], np.float32), (len(positions), 1)),
+            batched_positions=positions,
+            batched_scales=scales,
+            batched_colors=colours,
+            flat_shading=True,
+            lod="off",
+        )
+
+    def stop(self) -> None:
+        """End playback and close the web server."""
+        self._stop_play.set()
+        if self._player is not None:
+            self._player.join(timeout=5.0)
+        self.server.stop()
+
+    # -- drawing -----------------------------------------------------------------------------
+
+    def _verdict_of(self, structure: Structure, t_snap_n: float) -> AnalyseReply:
+        document = codec.encode(structure, codec.JSON).decode()
+        reply: AnalyseReply = self.client.call(
+            ANALYSE,
+            AnalyseRequest(
+                structure=StructureInput(document=document, format="lattice"),
+                settings=SolveSettings(t_snap_n=t_snap_n),
+            ),
+        )
+        return reply
+
+    def _show_grid(self, reply: VoxeliseReply, name: str) -> None:
+        self.pause()
+        self._grid = reply.grid
+        self._layout = None
+        self._verdict = None
+        self._events = []
+        self._show_robots(0)
+        cells = np.asarray(reply.grid.cells, dtype=np.int64)
+        blocks = BlockCells(
+            tuple(str(i) for i in range(len(cells))), cells, np.arange(len(cells), dtype=np.int64)
+        )
+        colours = np.tile(np.array(LOADED_RGB, dtype=np.uint8), (len(cells), 1))
+        self._draw(blocks, colours, np.ones(len(cells)))
+        self._frame_camera()
+        self._step.disabled = True
+        _set_value(self._progress, 0.0)
+        self._inspector.content = "No verdict yet."
+        warnings = f" ({'; '.join(reply.warnings)})" if reply.warnings else ""
+        self._set(
+            stage="loaded",
+            structure=name,
+            n_cells=reply.n_cells,
+            n_blocks=0,
+            failing=0,
+            support_voxels=0,
+            plan_fraction=0.0,
+            buildable=None,
+            step=0,
+            n_steps=0,
+            message=f"{name}: {reply.n_cells} cells at {reply.grid.pitch_m * 1e3:g} mm{warnings}",
+        )
+
+    def _draw(
+        self, blocks: BlockCells, colours: NDArray[np.uint8], scales: NDArray[np.floating]
+    ) -> None:
+        """Replace the drawn cells: one batched box mesh, a colour and a scale per cell."""
+        assert self._grid is not None
+        if self._mesh is not None:
+            self._mesh.remove()
+            self._mesh = None
+        self._drawn, self._colours = blocks, colours
+        if len(blocks.cells) == 0:
+            return
+        vertices, faces = box_mesh(self._grid.pitch_m)
+        n = len(blocks.cells)
+        mesh = self.server.scene.add_batched_meshes_simple(
+            "/structure",
+            vertices,
+            faces,
+            batched_wxyzs=np.tile(np.array([1.0, 0.0, 0.0, 0.0], np.float32), (n, 1)),
+            batched_positions=cell_centres_m(blocks.cells, self._grid.origin_m, self._grid.pitch_m),
+            batched_scales=np.asarray(scales, dtype=np.float32),
+            batched_colors=colours,
+            flat_shading=True,
+            lod="off",
+        )
+
+        @mesh.on_click
+        def _(event: viser.SceneNodePointerEvent[viser.BatchedMeshHandle]) -> None:
+            if event.instance_index is not None and self._drawn is not None:
+                index = int(self._drawn.block_of_cell[event.instance_index])
+                self._inspect(self._drawn.block_ids[index])
+
+        self._mesh = mesh
+
+    def _inspect(self, block_id: str) -> None:
+        """Show one block in the inspector and tint it (the rest keep their verdict colour)."""
+        verdict = self._verdict
+        drawn = self._drawn
+        if verdict is None or drawn is None:
+            return
+        match = [v for v in verdict.blocks if v.block_id == block_id]
+        if not match:
+            return
+        self._inspector.content = inspector_markdown(verdict, match[0], self.state.t_snap_n)
+        if self._mesh is not None and self._colours is not None and block_id in drawn.block_ids:
+            tinted = self._colours.copy()
+            tinted[drawn.block_of_cell == drawn.block_ids.index(block_id)] = SELECTED_RGB
+            focus = focus_block(verdict)
+            if focus is not None and focus.block_id == block_id:
+                tinted = self._colours  # the default focus keeps the verdict colours
+            self._mesh.batched_colors = tinted
+
+    def _frame_camera(self) -> None:
+        """Point the camera at the loaded cells from the (+x, -y, +z) side."""
+        assert self._grid is not None
+        cells = np.asarray(self._grid.cells, dtype=np.float64)
+        if len(cells) == 0:
+            return
+        pitch = self._grid.pitch_m
+        origin = np.asarray(self._grid.origin_m, dtype=np.float64)
+        lo = origin + cells.min(axis=0) * pitch
+        hi = origin + (cells.max(axis=0) + 1.0) * pitch
+        centre = (lo + hi) / 2.0
+        span_m = float(np.linalg.norm(hi - lo))
+        eye = centre + np.array([0.9, -1.3, 0.8]) * max(span_m, pitch) * 0.8
+        self.server.initial_camera.position = tuple(eye)
+        self.server.initial_camera.look_at = tuple(centre)
+        for client in self.server.get_clients().values():
+            client.camera.position = tuple(eye)
+            client.camera.look_at = tuple(centre)
+        self.server.scene.add_grid(
+            "/ground",
+            width=float(hi[0] - lo[0]) + 4 * pitch,
+            height=float(hi[1] - lo[1]) + 4 * pitch,
+            cell_size=pitch,
+            position=(float(centre[0]), float(centre[1]), float(origin[2])),
+        )

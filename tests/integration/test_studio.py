@@ -1,0 +1,228 @@
+"""The studio page end to end in headless Chromium: a site (voxeliser, stability, planner,
+evolver, twin) as real processes, the studio in-process, the page driven by clicking its
+buttons.
+
+Loads a benchmark structure, analyses its greedy layout (verdict colours, magenta where blocks
+fail) and again at a worn T_snap, adds supports under it, plans it (the twin builds the plan),
+plays the robots' build with a pause to the end, uploads a mesh through the page's file input,
+and screenshots each stage; every request the page makes goes to 127.0.0.1.
+"""
+
+from __future__ import annotations
+
+import io
+import queue
+import threading
+import time
+import urllib.request
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Final
+
+import numpy as np
+import pytest
+import trimesh
+import zenoh
+from numpy.typing import NDArray
+from PIL import Image
+
+from deploy.cli import build_parser
+from deploy.cli_studio import serve_studio
+from deploy.site import Site
+from proto.client import connect
+from proto.voxeliser import STRUCTURE_MESH, StructureMeshRequest
+from tests.support import free_port
+from tests.support_browser import APT_TIMEOUT_S, Browser, find_chromium, non_local_requests
+
+pytest.importorskip("viser", reason="the studio needs viser (pip install viser==1.1.1)")
+from services.studio import Studio, StudioState
+
+pytestmark = pytest.mark.integration
+
+SITE: Final[str] = "studio"
+STRUCTURE: Final[str] = "cantilever-half"
+"""96 cells: its greedy layout fails blocks at 40 N, and the search plans it in seconds."""
+
+PAGE_TIMEOUT_S: Final[float] = 60.0
+ACTION_TIMEOUT_S: Final[float] = 30.0
+PLAN_TIMEOUT_S: Final[float] = 120.0
+PLAY_SPEED_MOVES_PER_S: Final[float] = 60.0
+PLAY_TIMEOUT_S: Final[float] = 60.0
+RENDER_SETTLE_S: Final[float] = 3.0
+"""Time the page gets to draw a change before a screenshot (WebGL on SwiftShader, 2 cores)."""
+
+
+@pytest.fixture(scope="module")
+def chromium() -> str:
+    binary = find_chromium()
+    if binary is None:
+        pytest.skip("no Chromium (apt-get install chromium chromium-driver, as root)")
+    return binary
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Site]:
+    with Site(
+        name=SITE,
+        listen=(f"tcp/127.0.0.1:{free_port()}",),
+        services=["voxeliser", "stability", "planner", "evolver", "twin"],
+        log_dir=tmp_path_factory.mktemp("logs"),
+        data_dir=tmp_path_factory.mktemp("data"),
+    ) as running:
+        yield running
+
+
+def _wait(studio: Studio, ready: Callable[[StudioState], bool], timeout_s: float) -> StudioState:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        state = studio.state
+        assert not state.error, state.error
+        if ready(state) and not state.busy:
+            return state
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"the studio did not get there in {timeout_s:g} s: {state}")
+        time.sleep(0.2)
+
+
+def _pixels(path: Path) -> NDArray[np.int16]:
+    with Image.open(path) as image:
+        assert image.format == "PNG"
+        return np.asarray(image.convert("RGB"), dtype=np.int16).reshape(-1, 3)
+
+
+def _magenta(px: NDArray[np.int16]) -> int:
+    """Pixels of the failing-block magenta (214, 0, 160) under the page's lighting."""
+    r, g, b = px[:, 0], px[:, 1], px[:, 2]
+    return int(np.sum((r > 90) & (b > 60) & (g < 0.45 * r) & (g < 0.6 * b)))
+
+
+def _green(px: NDArray[np.int16]) -> int:
+    """Pixels of the verdict ramp's green end (40, 170, 80) under the page's lighting."""
+    r, g, b = px[:, 0], px[:, 1], px[:, 2]
+    return int(np.sum((g > 90) & (g > r + 25) & (g > b + 10)))
+
+
+def _shot(page: Browser, path: Path) -> Path:
+    """Let the page draw, close viser's "software WebGL" notice, and take a screenshot."""
+    page.pump(RENDER_SETTLE_S)
+    page.evaluate(
+        "[...document.querySelectorAll('button')].filter(b => b.textContent.trim() === ''"
+        " && b.parentElement && b.parentElement.textContent.includes('Software WebGL'))"
+        ".forEach(b => b.click())"
+    )
+    page.pump(0.5)
+    return page.screenshot(path)
+
+
+@pytest.mark.timeout(2 * APT_TIMEOUT_S + 300)  # a fresh machine apt-installs Chromium first
+def test_studio_page_end_to_end(site: Site, chromium: str, tmp_path: Path) -> None:
+    t0 = time.monotonic()
+    with connect(site=SITE, endpoint=site.endpoint) as client:
+        studio = Studio(client, structure=STRUCTURE, plan_timeout_s=PLAN_TIMEOUT_S)
+        try:
+            assert studio.url.startswith("http://127.0.0.1:")
+            with Browser(chromium, tmp_path / "profile") as page:
+                page.navigate(studio.url)
+                page.wait_for(
+                    "[...document.querySelectorAll('button')]"
+                    ".some(b => b.textContent.trim() === 'Load')",
+                    PAGE_TIMEOUT_S,
+                )
+                page.click_button("Load")
+                state = _wait(studio, lambda s: s.stage == "loaded", ACTION_TIMEOUT_S)
+                assert state.structure == STRUCTURE and state.n_cells == 96
+                loaded = _shot(page, tmp_path / "shots" / "1-loaded.png")
+
+                page.click_button("Analyse")
+                state = _wait(studio, lambda s: s.stage == "analysed", ACTION_TIMEOUT_S)
+                assert 0 < state.failing < state.n_blocks
+                page.wait_for("document.body.innerText.includes('most-used connection')", 10)
+                verdict = _shot(page, tmp_path / "shots" / "2-verdict.png")
+                at_40_n = state.failing
+                studio.set_t_snap(4.0)  # a worn snap fit fails no fewer blocks
+                state = _wait(studio, lambda s: s.t_snap_n == 4.0, ACTION_TIMEOUT_S)
+                assert state.stage == "analysed" and state.failing >= at_40_n
+                assert "at T_snap 4 N" in state.message
+                studio.set_t_snap(40.0)
+                state = _wait(studio, lambda s: s.t_snap_n == 40.0, ACTION_TIMEOUT_S)
+                assert state.failing == at_40_n
+                page.click_button("Add supports")
+                state = _wait(studio, lambda s: s.support_voxels > 0, ACTION_TIMEOUT_S)
+                assert state.stage == "analysed" and state.failing < at_40_n
+
+                page.click_button("Plan")
+                state = _wait(studio, lambda s: s.stage == "planned", PLAN_TIMEOUT_S)
+                assert state.buildable and state.n_steps > 0 and state.step == 0
+                assert state.timeline == "robots" and state.n_steps > state.n_blocks
+                studio.set_speed(PLAY_SPEED_MOVES_PER_S)
+                page.click_button("Play")
+                steps = state.n_steps
+                _wait(studio, lambda s: s.step >= steps // 2, PLAY_TIMEOUT_S)
+                page.click_button("Pause")
+                state = _wait(studio, lambda s: not s.playing, ACTION_TIMEOUT_S)
+                assert 0 < state.placed < state.n_blocks and state.step < steps
+                building = _shot(page, tmp_path / "shots" / "3-building.png")
+                page.click_button("Play")  # on from where it paused
+                state = _wait(studio, lambda s: s.step == steps and not s.playing, PLAY_TIMEOUT_S)
+                assert state.placed == state.n_blocks
+                built = _shot(page, tmp_path / "shots" / "4-built.png")
+
+                # upload a mesh: the structure's own STL, in millimetres (the unit's default)
+                stl = client.call(STRUCTURE_MESH, StructureMeshRequest(name=STRUCTURE)).mesh
+                mesh = trimesh.load(io.BytesIO(stl), file_type="stl")
+                mesh.apply_scale(1000.0)
+                (tmp_path / f"{STRUCTURE}-mm.stl").write_bytes(mesh.export(file_type="stl"))
+                page.set_file("input[type=file]", tmp_path / f"{STRUCTURE}-mm.stl")
+                state = _wait(studio, lambda s: s.structure == f"{STRUCTURE}-mm", ACTION_TIMEOUT_S)
+                assert state.stage == "loaded" and state.n_cells == 96
+                page.pump(0.5)
+                requests = list(page.requests)
+        finally:
+            studio.stop()
+
+    assert requests, "the page made no request at all"
+    assert non_local_requests(requests) == []
+    shots = {p.name: _pixels(p) for p in (loaded, verdict, building, built)}
+    for name, px in shots.items():
+        assert len(np.unique(px, axis=0)) > 50, f"{name} is nearly one colour"
+    assert _magenta(shots["2-verdict.png"]) > 200, "no failing-block magenta after analysis"
+    assert _green(shots["2-verdict.png"]) > 200, "no standing-block green after analysis"
+    assert _magenta(shots["1-loaded.png"]) < 50, "magenta before any verdict"
+    assert _green(shots["4-built.png"]) > _green(shots["3-building.png"]) > 200, "no build"
+    assert time.monotonic() - t0 < 180.0
+
+
+def test_cli_studio_starts_a_site_serves_and_stops_it(tmp_path: Path) -> None:
+    """`latticetwin studio` with no site up: starts one, serves the page, stops both."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    args = build_parser().parse_args(
+        ["studio", "--site", "studiocli", "--connect", endpoint, "--structure", STRUCTURE]
+        + ["--data-dir", str(tmp_path / "data"), "--logs", str(tmp_path / "logs")]
+    )
+    stop = threading.Event()
+    urls: queue.Queue[str] = queue.Queue()
+    notes: list[str] = []
+    failures: list[BaseException] = []
+
+    def serve() -> None:
+        try:
+            serve_studio(args, stop, on_ready=urls.put, on_note=notes.append)
+        except BaseException as exc:  # reported on the test's thread
+            failures.append(exc)
+            urls.put("")
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    try:
+        url = urls.get(timeout=PAGE_TIMEOUT_S + 60.0)
+        assert not failures, failures
+        assert url.startswith("http://127.0.0.1:")
+        with urllib.request.urlopen(url, timeout=10) as reply:
+            assert reply.status == 200 and len(reply.read()) > 10_000
+        assert notes and "starting one" in notes[0]
+    finally:
+        stop.set()
+        thread.join(timeout=60.0)
+    assert not thread.is_alive() and not failures, failures
+    with pytest.raises(zenoh.ZError):  # the site it started is gone with it
+        connect(site="studiocli", endpoint=endpoint).__enter__()
