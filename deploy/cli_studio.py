@@ -26,7 +26,9 @@ from deploy.sitefile import OPERATOR_ROLE, load_site
 from proto.bus import DEFAULT_DATA_DIR, DEFAULT_ROUTER_ENDPOINT, BusConfig, open_session
 from proto.client import Client, connect
 
-STUDIO_SERVICES: Final[tuple[str, ...]] = ("voxeliser", "stability", "planner", "evolver", "twin")
+STUDIO_SERVICES: Final[tuple[str, ...]] = (
+    "voxeliser", "stability", "planner", "evolver", "twin", "fleet", "bridge",
+)  # fmt: skip
 """The services the studio's page calls today (load, analyse, supports, plan, the robots'
 build)."""
 

@@ -402,5 +402,7 @@ RESUME_ROBOT: Final = Procedure(SERVICE, "resume", RobotRequest, LinkStatus)
 SEND: Final = Procedure(SERVICE, "send", SendRequest, SendReply)
 EVENT_TOPIC: Final[str] = "robots"
 """The bridge's events: ``evt(site, "bridge", "robots", robot)``."""
-COMMAND_SOURCES: Final[tuple[str, ...]] = ("twin", "fleet")
-"""Services whose ``evt/robots/{id}`` RobotEvents the bridge relays."""
+COMMAND_SOURCES: Final[tuple[str, ...]] = ("twin", "fleet", "studio")
+"""Sources whose ``evt/robots/{id}`` RobotEvents the bridge relays: the twin's and the
+fleet's builds as they run, and the studio's playback of a build (what the page plays, the
+robot does)."""

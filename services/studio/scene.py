@@ -269,3 +269,74 @@ def verdict_summary(reply: AnalyseReply, t_snap_n: float) -> str:
     if reply.stable:
         return f"stable at T_snap {t_snap_n:g} N: all {len(reply.blocks)} blocks stand"
     return f"{len(reply.failing)} of {len(reply.blocks)} blocks fail at T_snap {t_snap_n:g} N"
+
+
+ROBOT_PALETTE: Final[tuple[tuple[int, int, int], ...]] = (
+    (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+    (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207),
+)  # fmt: skip
+"""Robot assignment colours (Fig. 5.2): robot ``r`` of a build is ``ROBOT_PALETTE[r % 10]``."""
+
+
+def placing_events(cells_per_event: Sequence[NDArray[np.integer]]) -> list[int]:
+    """Indices of the events of a build's timeline that placed cells."""
+    return [e for e, cells in enumerate(cells_per_event) if len(cells)]
+
+
+def event_blocks(
+    cells_per_event: Sequence[NDArray[np.integer]],
+) -> tuple[BlockCells, NDArray[np.int64]]:
+    """A timeline drawn from its events alone (a fleet's village, whose copies stand where
+    the fleet put them): one block per placing event ``e``, named ``"e{e}"``, appearing at
+    step ``e + 1``. Returns the blocks and their steps (n_blocks,)."""
+    placing = placing_events(cells_per_event)
+    blocks = _stack([f"e{e}" for e in placing], [cells_per_event[e] for e in placing])
+    return blocks, np.asarray([e + 1 for e in placing], dtype=np.int64)
+
+
+def robot_colours(blocks: BlockCells, robot_of_block: Sequence[int]) -> NDArray[np.uint8]:
+    """Per-cell colours (n, 3) uint8: each block in its robot's ``ROBOT_PALETTE`` colour,
+    shaded by ``BLOCK_SHADES`` like the verdict colours."""
+    palette = np.asarray(ROBOT_PALETTE, dtype=np.float64)
+    robots = np.asarray(robot_of_block, dtype=np.int64).reshape(-1)
+    per_block = palette[robots % len(palette)]
+    shades = np.asarray(BLOCK_SHADES)[np.arange(blocks.n_blocks) % len(BLOCK_SHADES)]
+    shaded: NDArray[np.float64] = per_block * shades[:, None]
+    colours: NDArray[np.uint8] = np.rint(shaded[blocks.block_of_cell]).clip(0, 255).astype(np.uint8)
+    return colours
+
+
+def next_copy_offset(
+    footprints: Sequence[tuple[int, int, int, int]], gap_cells: int
+) -> tuple[int, int]:
+    """Where a duplicated copy's footprint corner goes: ``gap_cells`` clear cells past the
+    +i side of every copy laid out so far (footprints (i0, j0, i1, j1), inclusive, as the
+    fleet's ``scene`` answers them), level with the first copy in j."""
+    if not footprints:
+        return (0, 0)
+    i1 = max(f[2] for f in footprints)
+    return (i1 + 1 + gap_cells, footprints[0][1])
+
+
+PAD_RGB: Final[tuple[int, int, int]] = (215, 205, 180)
+"""Colour of a village copy's footprint pad: a pale sand, off the robots' palette."""
+
+
+def footprint_pads(
+    footprints: Sequence[tuple[int, int, int, int]], origin_m: Vec3, pitch_m: float
+) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.uint8]]:
+    """Flat pads on the ground under each copy's footprint (the village layout before it is
+    built): positions (c, 3) metres, per-axis scales (c, 3) of the box, colours (c, 3)."""
+    origin = np.asarray(origin_m, dtype=np.float64)
+    positions, scales = [], []
+    for i0, j0, i1, j1 in footprints:
+        centre = origin + np.array([(i0 + i1 + 1) / 2, (j0 + j1 + 1) / 2, 0.0]) * pitch_m
+        centre[2] = origin[2] + FOOT_PAD_HEIGHT * pitch_m / 2
+        positions.append(centre)
+        scales.append(((i1 - i0 + 1) / BOX_FILL, (j1 - j0 + 1) / BOX_FILL, FOOT_PAD_HEIGHT))
+    colours = [PAD_RGB] * len(footprints)
+    return (
+        np.asarray(positions, dtype=np.float32).reshape(-1, 3),
+        np.asarray(scales, dtype=np.float32).reshape(-1, 3),
+        np.asarray(colours, dtype=np.uint8).reshape(-1, 3),
+    )

@@ -5,7 +5,10 @@ buttons.
 Loads a benchmark structure, analyses its greedy layout (verdict colours, magenta where blocks
 fail) and again at a worn T_snap, adds supports under it, plans it (the twin builds the plan),
 plays the robots' build with a pause to the end, uploads a mesh through the page's file input,
-and screenshots each stage; every request the page makes goes to 127.0.0.1.
+and screenshots each stage; every request the page makes goes to 127.0.0.1. A second test
+links an emulated robot through the page's hardware toggle (the twin's build relayed to it,
+paused and resumed from the page), then lays out a village of two copies, one turned, and
+plays the fleet's build of it to the end.
 """
 
 from __future__ import annotations
@@ -29,13 +32,18 @@ from PIL import Image
 from deploy.cli import build_parser
 from deploy.cli_studio import serve_studio
 from deploy.site import Site
-from proto.client import connect
+from proto.bridge import STATUS as BRIDGE_STATUS
+from proto.client import Client, connect
+from proto.errors import LatticeTwinError, RemoteError
+from proto.messages import Empty
+from proto.twin import MACROS, MacrosRequest
 from proto.voxeliser import STRUCTURE_MESH, StructureMeshRequest
+from services.bridge.emulator import Emulator
+from services.bridge.macros import MacroTable
+from services.studio import Studio, StudioState
+from services.studio.scene import ROBOT_PALETTE
 from tests.support import free_port
 from tests.support_browser import APT_TIMEOUT_S, Browser, find_chromium, non_local_requests
-
-pytest.importorskip("viser", reason="the studio needs viser (pip install viser==1.1.1)")
-from services.studio import Studio, StudioState
 
 pytestmark = pytest.mark.integration
 
@@ -65,7 +73,7 @@ def site(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Site]:
     with Site(
         name=SITE,
         listen=(f"tcp/127.0.0.1:{free_port()}",),
-        services=["voxeliser", "stability", "planner", "evolver", "twin"],
+        services=["voxeliser", "stability", "planner", "evolver", "twin", "fleet", "bridge"],
         log_dir=tmp_path_factory.mktemp("logs"),
         data_dir=tmp_path_factory.mktemp("data"),
     ) as running:
@@ -190,6 +198,144 @@ def test_studio_page_end_to_end(site: Site, chromium: str, tmp_path: Path) -> No
     assert _magenta(shots["1-loaded.png"]) < 50, "magenta before any verdict"
     assert _green(shots["4-built.png"]) > _green(shots["3-building.png"]) > 200, "no build"
     assert time.monotonic() - t0 < 180.0
+
+
+EMULATOR_TIME_SCALE: Final[float] = 0.002
+"""The emulated robot's clock: a 9 s move in 18 ms."""
+LOCOMOTION: Final[tuple[str, ...]] = ("walk", "return", "step_on")
+"""The twin's events the bridge relays as gait macros."""
+
+
+def _hue_deg(rgb: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Hue (degrees) and saturation (0..1) of (n, 3) RGB rows."""
+    hi, lo = rgb.max(axis=1), rgb.min(axis=1)
+    chroma = hi - lo
+    r, g, b = rgb[:, 0], rgb[:, 1], rgb[:, 2]
+    safe = np.where(chroma > 0, chroma, 1.0)
+    hue = np.where(
+        hi == r, ((g - b) / safe) % 6, np.where(hi == g, (b - r) / safe + 2, (r - g) / safe + 4)
+    )
+    return 60.0 * hue, np.where(hi > 0, chroma / np.where(hi > 0, hi, 1.0), 0.0)
+
+
+def _palette_pixels(px: NDArray[np.int16], rgb: tuple[int, int, int]) -> int:
+    """Pixels of one robot's hue (any shade of it under the page's lighting, which washes
+    colours towards white): saturated pixels within 12 degrees of its hue."""
+    hue, saturation = _hue_deg(px.astype(np.float64))
+    target, _ = _hue_deg(np.asarray([rgb], dtype=np.float64))
+    gap = np.abs((hue - target[0] + 180.0) % 360.0 - 180.0)
+    return int(np.sum((saturation > 0.3) & (gap < 12.0)))
+
+
+def _scroll_to(page: Browser, label: str) -> None:
+    """Scroll the control panel to the button labelled ``label``."""
+    page.evaluate(
+        "[...document.querySelectorAll('button')]"
+        f".filter(b => b.textContent.trim() === {label!r})"
+        ".forEach(b => b.scrollIntoView({block: 'center'}))"
+    )
+
+
+def _bridge_ready(client: Client) -> bool:
+    try:
+        return bool(client.call(BRIDGE_STATUS, Empty(), timeout_s=5).macro_table.loaded)
+    except LatticeTwinError:
+        return False
+
+
+@pytest.mark.timeout(2 * APT_TIMEOUT_S + 400)
+def test_studio_hardware_toggle_and_village(site: Site, chromium: str, tmp_path: Path) -> None:
+    token = "studio-token"
+    with connect(site=SITE, endpoint=site.endpoint, timeout_s=60) as client:
+        table = MacroTable(client.call(MACROS, MacrosRequest(), timeout_s=600))
+        deadline = time.monotonic() + 120
+        while not _bridge_ready(client):
+            assert time.monotonic() < deadline, "the bridge never loaded its macro table"
+            time.sleep(0.5)
+        studio = Studio(client, structure=STRUCTURE, plan_timeout_s=PLAN_TIMEOUT_S)
+        emulator = Emulator(token, table=table, time_scale=EMULATOR_TIME_SCALE)
+        try:
+            emulator.start()
+            with Browser(chromium, tmp_path / "profile") as page:
+                page.navigate(studio.url)
+                page.wait_for(
+                    "[...document.querySelectorAll('button')]"
+                    ".some(b => b.textContent.trim() === 'Build village')",
+                    PAGE_TIMEOUT_S,
+                )
+                page.click_button("Load")
+                _wait(studio, lambda s: s.stage == "loaded", ACTION_TIMEOUT_S)
+
+                # the hardware toggle: dry run first (nothing sent), then the emulated robot
+                studio.set_hardware(mirror=True, dry_run=True)
+                state = _wait(studio, lambda s: s.hardware == "dry_run", ACTION_TIMEOUT_S)
+                studio.set_hardware(mirror=True, dry_run=False, url=emulator.url, token=token)
+                state = _wait(studio, lambda s: s.hardware == "hardware" and s.link_connected, 30.0)
+                page.click_button("Plan")
+                state = _wait(studio, lambda s: s.stage == "planned", PLAN_TIMEOUT_S)
+                moves = sum(e.kind in LOCOMOTION for e in studio.events)
+                assert moves > 0 and state.relayed == 0  # the plan itself sends nothing
+                studio.set_speed(PLAY_SPEED_MOVES_PER_S)
+                page.click_button("Play")  # the robot follows the playback
+                _wait(studio, lambda s: len(emulator.executed()) >= moves // 3, 60.0)
+                emulator.pause()
+                _wait(studio, lambda s: s.link_paused, 30.0)
+                page.wait_for("document.body.innerText.includes('The robot paused')", 10)
+                _scroll_to(page, "Resume")
+                paused = _shot(page, tmp_path / "shots" / "5-robot-paused.png")
+                page.click_button("Resume")
+                state = _wait(
+                    studio,
+                    lambda s: not s.playing and not s.link_paused and s.acked >= moves,
+                    120.0,
+                )
+                assert state.step == state.n_steps
+                relayed = [
+                    e.packet.action for e in emulator.executed() if hasattr(e.packet, "action")
+                ]
+                planned = [e.action for e in studio.events if e.kind in LOCOMOTION]
+                assert relayed == planned  # every move once, in order, through the pause
+                studio.set_hardware(mirror=False)
+                _wait(studio, lambda s: s.hardware == "off", ACTION_TIMEOUT_S)
+
+                # the village: the plan and a turned copy, built by the fleet on one clock
+                page.click_button("Duplicate")
+                state = _wait(studio, lambda s: s.copies == 2, ACTION_TIMEOUT_S)
+                page.click_button("Turn 90°")
+                _wait(studio, lambda _: studio.poses[1].yaw_quarter_turns == 1, ACTION_TIMEOUT_S)
+                before = studio.poses
+                with pytest.raises(RemoteError) as refused:  # onto the first copy
+                    studio.move_copy(1, -8, 0)
+                assert refused.value.error.code == "bad_scene"
+                assert studio.poses == before and studio.state.copies == 2
+                _scroll_to(page, "Build village")
+                layout = _shot(page, tmp_path / "shots" / "6-village-layout.png")
+                page.click_button("Build village")
+                state = _wait(studio, lambda s: s.timeline == "fleet", PLAN_TIMEOUT_S)
+                assert state.n_steps > 0 and state.n_blocks > 0 and state.copies == 2
+                # robots 0, 1 are the first copy's, 2, 3 the turned copy's: each copy builds
+                placers = sorted({e.robot for e in studio.events if len(e.cells)})
+                assert set(placers) & {0, 1} and set(placers) & {2, 3}, placers
+                studio.set_speed(200.0)
+                page.click_button("Play")
+                state = _wait(
+                    studio, lambda s: s.step == s.n_steps and not s.playing, PLAY_TIMEOUT_S
+                )
+                assert state.placed == state.n_blocks
+                village = _shot(page, tmp_path / "shots" / "7-village-built.png")
+                requests = list(page.requests)
+        finally:
+            studio.stop()
+            emulator.stop()
+
+    assert non_local_requests(requests) == []
+    with Image.open(village) as image:  # the 3-D view only: the panel's buttons are blue
+        view = np.asarray(image.convert("RGB"), dtype=np.int16)
+    px = view[:, : int(0.66 * view.shape[1])].reshape(-1, 3)
+    coloured = [_palette_pixels(px, ROBOT_PALETTE[r]) for r in placers]
+    assert min(coloured) > 100, f"not every robot's blocks show in its colour: {coloured}"
+    assert len(np.unique(_pixels(paused), axis=0)) > 50
+    assert len(np.unique(_pixels(layout), axis=0)) > 50
 
 
 def test_cli_studio_starts_a_site_serves_and_stops_it(tmp_path: Path) -> None:

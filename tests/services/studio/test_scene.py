@@ -11,23 +11,27 @@ from proto.lattice import PITCH_M
 from proto.messages import BlockPlacement, Structure, VoxelGrid
 from proto.stability import AnalyseReply, BlockVerdict, ConnectionUse
 from proto.twin import FootState, StanceState
-
-pytest.importorskip("viser", reason="the studio needs viser (pip install viser==1.1.1)")
 from services.studio.scene import (
     BLOCK_SHADES,
     BOX_FILL,
     BOXES_PER_ROBOT,
     FOOT_PAD_HEIGHT,
     LOADED_RGB,
+    PAD_RGB,
+    ROBOT_PALETTE,
     block_order_steps,
     box_mesh,
     cell_centres_m,
+    event_blocks,
     event_steps,
     focus_block,
+    footprint_pads,
     inspector_markdown,
     most_used_connection,
+    next_copy_offset,
     placed_scales,
     robot_boxes,
+    robot_colours,
     stances_at,
     structure_blocks,
     verdict_blocks,
@@ -191,3 +195,42 @@ def test_a_standing_structure_focuses_its_highest_score() -> None:
     focus = focus_block(reply)
     assert focus is not None and focus.block_id == "1:b"
     assert "no connection carries load" in inspector_markdown(reply, focus, 8.0)
+
+
+def test_event_blocks_are_one_block_per_placing_event_at_its_step() -> None:
+    empty = np.zeros((0, 3), dtype=np.int32)
+    cells = [empty, np.array([[0, 0, 0], [1, 0, 0]]), empty, np.array([[5, 5, 0]]), empty]
+    blocks, steps = event_blocks(cells)
+    assert blocks.block_ids == ("e1", "e3")
+    assert steps.tolist() == [2, 4]
+    assert blocks.cells.tolist() == [[0, 0, 0], [1, 0, 0], [5, 5, 0]]
+    assert blocks.block_of_cell.tolist() == [0, 0, 1]
+    assert placed_scales(blocks, steps, 3).tolist() == [1.0, 1.0, 0.0]
+    none, no_steps = event_blocks([empty, empty])
+    assert none.n_blocks == 0 and len(none.cells) == 0 and no_steps.tolist() == []
+
+
+def test_robot_colours_follow_the_palette_and_its_shades() -> None:
+    blocks, _ = event_blocks([np.array([[0, 0, 0]]), np.array([[1, 0, 0], [2, 0, 0]])])
+    colours = robot_colours(blocks, [1, 11])  # robot 11 wraps onto robot 1's colour
+    first = np.rint(np.asarray(ROBOT_PALETTE[1]) * BLOCK_SHADES[0])
+    second = np.rint(np.asarray(ROBOT_PALETTE[1]) * BLOCK_SHADES[1])
+    assert colours.dtype == np.uint8 and colours.shape == (3, 3)
+    assert colours.tolist() == [first.tolist(), second.tolist(), second.tolist()]
+
+
+def test_a_duplicated_copy_goes_past_every_other_by_the_gap() -> None:
+    assert next_copy_offset([], 5) == (0, 0)
+    assert next_copy_offset([(0, 2, 9, 4)], 5) == (15, 2)
+    assert next_copy_offset([(0, 0, 9, 4), (15, 0, 19, 9), (3, 20, 12, 30)], 4) == (24, 0)
+
+
+def test_footprint_pads_cover_each_footprint_on_the_ground() -> None:
+    positions, scales, colours = footprint_pads(
+        [(0, 0, 9, 3), (15, 0, 18, 9)], (0.0, 0.0, 0.0), 0.1
+    )
+    assert positions.shape == scales.shape == colours.shape == (2, 3)
+    assert positions[0].tolist() == pytest.approx([0.5, 0.2, FOOT_PAD_HEIGHT * 0.1 / 2])
+    # the unit box is BOX_FILL a pitch: a scale of n / BOX_FILL spans n cells exactly
+    assert (scales[1, :2] * BOX_FILL).tolist() == pytest.approx([4.0, 10.0])
+    assert colours.tolist() == [list(PAD_RGB)] * 2
