@@ -21,7 +21,11 @@ Each stage is a client of the bus and adds one section to ``report.html``:
    by its own two robots on one clock, and the same village one robot at a time;
 8. the hardware link (§5.3.2, §5.3.3): the emulated robot linked to the bridge, the planned
    cantilever built by the twin and every move relayed as a macro over a real WebSocket,
-   through a pause and a resume.
+   through a pause and a resume;
+9. the studio (§1.4, Chapter 8): the browser page in headless Chromium, clicked through as a
+   user does: a structure loaded, analysed (the verdict ramp), supported, planned, its build
+   played by the twin's robots, and a village of two copies built by the fleet; a screenshot
+   of each stage.
 
 Later stages join here as they land, so the demo always shows the whole system as it is.
 """
@@ -35,6 +39,7 @@ import secrets
 import shutil
 import statistics
 import sys
+import tempfile
 import threading
 import time
 import urllib.request
@@ -46,6 +51,7 @@ import zenoh
 from prometheus_client.parser import text_string_to_metric_families
 from tqdm import tqdm
 
+from deploy.browser import Browser, find_chromium, non_local_requests, page_screenshot
 from deploy.cli_evolver import evolve_summary, save_evolve_picture
 from deploy.cli_planner import plan_summary, save_plan_picture
 from deploy.cli_stability import analyse_structure, fe_cells, unstable_voxels, verdict_cells
@@ -658,6 +664,104 @@ def bridge_stage(client: Client, out: Path) -> dict[str, Any]:
     }
 
 
+# -- stage 9: the studio page -----------------------------------------------------------------
+
+STUDIO_STRUCTURE: Final[str] = "cantilever-half"
+"""The structure the studio stage clicks through: its greedy layout fails blocks at 40 N and
+the search plans it in seconds."""
+STUDIO_PAGE_TIMEOUT_S: Final[float] = 60.0
+STUDIO_ACTION_TIMEOUT_S: Final[float] = 120.0
+STUDIO_PLAY_MOVES_PER_S: Final[float] = 120.0
+
+
+def studio_stage(client: Client, out: Path) -> dict[str, Any]:
+    """The studio page (``latticetwin studio``) in headless Chromium, its buttons clicked: one
+    screenshot per stage. Without Chromium (and no root to apt-install it) the stage says so."""
+    from services.studio import Studio, StudioState  # viser loads with the studio only
+
+    binary = find_chromium()
+    if binary is None:
+        return {"studio": {"skipped": "no Chromium (apt-get install chromium, as root)"}}
+    folder = out / "studio"
+    folder.mkdir(parents=True, exist_ok=True)
+    studio = Studio(client, structure=STUDIO_STRUCTURE, plan_timeout_s=PLAN_JOB_TIMEOUT_S)
+    shots: list[dict[str, str]] = []
+    t0 = time.perf_counter()
+
+    def until(ready: Any, what: str, timeout_s: float = STUDIO_ACTION_TIMEOUT_S) -> StudioState:
+        def done() -> bool:
+            state = studio.state
+            if state.error:
+                raise RuntimeError(f"the studio stage failed at {what}: {state.error}")
+            return bool(ready(state)) and not state.busy
+
+        _wait(done, timeout_s, f"the studio: {what}")
+        return studio.state
+
+    try:
+        with tempfile.TemporaryDirectory() as profile, Browser(binary, Path(profile)) as page:
+
+            def shot(name: str, caption: str) -> None:
+                page_screenshot(page, folder / name)
+                shots.append({"picture": f"studio/{name}", "caption": caption})
+
+            page.navigate(studio.url)
+            page.wait_for(
+                "[...document.querySelectorAll('button')]"
+                ".some(b => b.textContent.trim() === 'Load')",
+                STUDIO_PAGE_TIMEOUT_S,
+            )
+            page.click_button("Load")
+            state = until(lambda s: s.stage == "loaded", "load")
+            shot("1-loaded.png", f"{state.structure} voxelised: {state.n_cells} cells")
+            page.click_button("Analyse")
+            state = until(lambda s: s.stage == "analysed", "analyse")
+            shot("2-verdict.png", f"greedy layout: {state.message.split(': ', 1)[-1]}")
+            page.click_button("Add supports")
+            state = until(lambda s: s.support_voxels > 0, "supports")
+            shot(
+                "3-supports.png",
+                f"{state.support_voxels} support voxels by a tree: {state.failing} blocks fail",
+            )
+            page.click_button("Plan")
+            state = until(lambda s: s.stage == "planned", "plan")
+            planned = state.message
+            studio.set_speed(STUDIO_PLAY_MOVES_PER_S)
+            page.click_button("Play")
+            steps = state.n_steps
+            until(lambda s: s.step >= steps // 2, "half the build")
+            page.click_button("Pause")
+            state = until(lambda s: not s.playing, "pause")
+            shot("4-building.png", f"paused at move {state.step} of {steps}: {state.placed} "
+                 f"of {state.n_blocks} blocks")  # fmt: skip
+            page.click_button("Play")
+            state = until(lambda s: s.step == steps and not s.playing, "the build's end")
+            shot("5-built.png", f"{planned.split('; press')[0]}: all {state.placed} placed")
+            page.click_button("Duplicate")
+            until(lambda s: s.copies == 2, "a second copy")
+            page.click_button("Turn 90°")
+            until(lambda _: studio.poses[1].yaw_quarter_turns == 1, "the copy's turn")
+            page.click_button("Build village")
+            state = until(lambda s: s.timeline == "fleet", "the village build")
+            village = state.message
+            studio.set_speed(4 * STUDIO_PLAY_MOVES_PER_S)
+            page.click_button("Play")
+            state = until(lambda s: s.step == s.n_steps and not s.playing, "the village's end")
+            shot("6-village.png", village.split("; press")[0] + " (a colour per robot)")
+            requests = list(page.requests)
+    finally:
+        studio.stop()
+    return {
+        "studio": {
+            "structure": STUDIO_STRUCTURE,
+            "shots": shots,
+            "requests": len(requests),
+            "non_local": non_local_requests(requests),
+            "wall_s": time.perf_counter() - t0,
+        }
+    }
+
+
 # -- the run ------------------------------------------------------------------------------
 
 
@@ -672,7 +776,7 @@ def run_demo(out: Path, progress: bool = True) -> dict[str, Any]:
         log_dir=out / "logs",
         data_dir=data,
     )
-    bar = tqdm(total=10, desc="demo", unit="stage", file=sys.stderr, disable=not progress)
+    bar = tqdm(total=11, desc="demo", unit="stage", file=sys.stderr, disable=not progress)
     t_start = time.perf_counter()
     bar.set_postfix_str("starting the site")
     summary: dict[str, Any] = {"site": site.name, "report": str(out / "report.html")}
@@ -702,6 +806,9 @@ def run_demo(out: Path, progress: bool = True) -> dict[str, Any]:
             bar.update(1)
             bar.set_postfix_str("bridge")
             summary.update(bridge_stage(client, out))
+            bar.update(1)
+            bar.set_postfix_str("studio")
+            summary.update(studio_stage(client, out))
             bar.update(1)
             requests = 0.0
             for service in (
@@ -992,6 +1099,31 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
         "<img src='fleet-village.png' width='960'>"
         "<h2>The hardware link (§5.3.2, §5.3.3): the cantilever through the bridge</h2>"
         f"<p>{_bridge_text(summary['bridge'])}</p>"
+        "<h2>The studio (§1.4, Chapter 8): the page where the pipeline runs</h2>"
+        f"{_studio_html(summary['studio'])}"
+    )
+
+
+def _studio_html(st: dict[str, Any]) -> str:
+    if "skipped" in st:
+        return f"<p>Not shown: {html.escape(st['skipped'])}.</p>"
+    where = (
+        "all to 127.0.0.1"
+        if not st["non_local"]
+        else "NOT all local: " + html.escape(", ".join(st["non_local"][:5]))
+    )
+    figures = "".join(
+        f"<figure><img src='{html.escape(s['picture'])}' width='640'>"
+        f"<figcaption>{html.escape(s['caption'])}</figcaption></figure>"
+        for s in st["shots"]
+    )
+    return (
+        "<p><code>latticetwin studio</code> serves this page (viser, bound to 127.0.0.1); here "
+        f"headless Chromium clicked through it on {html.escape(st['structure'])} in "
+        f"{st['wall_s']:.0f} s: load, analyse (green to magenta, the inspector on the first "
+        "failing block), supports, plan, the twin's build played with its robots, and a "
+        f"village of two copies, one turned, built by the fleet. The page made "
+        f"{st['requests']} requests, {where}.</p>{figures}"
     )
 
 
@@ -1083,6 +1215,13 @@ def summary_text(summary: dict[str, Any]) -> str:
         f"({'the planned sequence' if b['macros_match_plan'] else 'NOT the plan'}), {b['acked']} "
         f"acked, {sum(b['no_macro'].values())} gestures without a macro, paused/resumed "
         f"{b['paused']}/{b['resumed']}; ping median {b['ping_median_ms']:.1f} ms"
+    )
+    st = summary["studio"]
+    lines.append(
+        f"studio: skipped ({st['skipped']})"
+        if "skipped" in st
+        else f"studio: {len(st['shots'])} screenshots in {st['wall_s']:.0f} s, "
+        f"{st['requests']} page requests, {len(st['non_local'])} not to 127.0.0.1"
     )
     lines.append(f"whole run {summary['seconds']:.1f} s; report: {summary['report']}")
     return "\n".join(lines)

@@ -869,6 +869,7 @@ class Studio:
         self._block_steps = steps
         self._n_planned = blocks.n_blocks
         self._verdict = None
+        self._inspector.content = "The village: each block in the colour of its robot."
         self._draw(
             blocks,
             robot_colours(blocks, [e.robot for e in placing]),

@@ -29,6 +29,15 @@ import zenoh
 from numpy.typing import NDArray
 from PIL import Image
 
+from deploy.browser import (
+    APT_TIMEOUT_S,
+    RENDER_SETTLE_S,
+    Browser,
+    find_chromium,
+    non_local_requests,
+    page_screenshot,
+    scroll_to_button,
+)
 from deploy.cli import build_parser
 from deploy.cli_studio import serve_studio
 from deploy.site import Site
@@ -43,7 +52,6 @@ from services.bridge.macros import MacroTable
 from services.studio import Studio, StudioState
 from services.studio.scene import ROBOT_PALETTE
 from tests.support import free_port
-from tests.support_browser import APT_TIMEOUT_S, Browser, find_chromium, non_local_requests
 
 pytestmark = pytest.mark.integration
 
@@ -56,8 +64,6 @@ ACTION_TIMEOUT_S: Final[float] = 30.0
 PLAN_TIMEOUT_S: Final[float] = 120.0
 PLAY_SPEED_MOVES_PER_S: Final[float] = 60.0
 PLAY_TIMEOUT_S: Final[float] = 60.0
-RENDER_SETTLE_S: Final[float] = 3.0
-"""Time the page gets to draw a change before a screenshot (WebGL on SwiftShader, 2 cores)."""
 
 
 @pytest.fixture(scope="module")
@@ -111,15 +117,7 @@ def _green(px: NDArray[np.int16]) -> int:
 
 
 def _shot(page: Browser, path: Path) -> Path:
-    """Let the page draw, close viser's "software WebGL" notice, and take a screenshot."""
-    page.pump(RENDER_SETTLE_S)
-    page.evaluate(
-        "[...document.querySelectorAll('button')].filter(b => b.textContent.trim() === ''"
-        " && b.parentElement && b.parentElement.textContent.includes('Software WebGL'))"
-        ".forEach(b => b.click())"
-    )
-    page.pump(0.5)
-    return page.screenshot(path)
+    return page_screenshot(page, path, RENDER_SETTLE_S)
 
 
 @pytest.mark.timeout(2 * APT_TIMEOUT_S + 300)  # a fresh machine apt-installs Chromium first
@@ -227,15 +225,6 @@ def _palette_pixels(px: NDArray[np.int16], rgb: tuple[int, int, int]) -> int:
     return int(np.sum((saturation > 0.3) & (gap < 12.0)))
 
 
-def _scroll_to(page: Browser, label: str) -> None:
-    """Scroll the control panel to the button labelled ``label``."""
-    page.evaluate(
-        "[...document.querySelectorAll('button')]"
-        f".filter(b => b.textContent.trim() === {label!r})"
-        ".forEach(b => b.scrollIntoView({block: 'center'}))"
-    )
-
-
 def _bridge_ready(client: Client) -> bool:
     try:
         return bool(client.call(BRIDGE_STATUS, Empty(), timeout_s=5).macro_table.loaded)
@@ -281,7 +270,7 @@ def test_studio_hardware_toggle_and_village(site: Site, chromium: str, tmp_path:
                 emulator.pause()
                 _wait(studio, lambda s: s.link_paused, 30.0)
                 page.wait_for("document.body.innerText.includes('The robot paused')", 10)
-                _scroll_to(page, "Resume")
+                scroll_to_button(page, "Resume")
                 paused = _shot(page, tmp_path / "shots" / "5-robot-paused.png")
                 page.click_button("Resume")
                 state = _wait(
@@ -308,7 +297,7 @@ def test_studio_hardware_toggle_and_village(site: Site, chromium: str, tmp_path:
                     studio.move_copy(1, -8, 0)
                 assert refused.value.error.code == "bad_scene"
                 assert studio.poses == before and studio.state.copies == 2
-                _scroll_to(page, "Build village")
+                scroll_to_button(page, "Build village")
                 layout = _shot(page, tmp_path / "shots" / "6-village-layout.png")
                 page.click_button("Build village")
                 state = _wait(studio, lambda s: s.timeline == "fleet", PLAN_TIMEOUT_S)

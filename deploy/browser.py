@@ -1,4 +1,5 @@
-"""Headless Chromium for browser tests, driven over the DevTools protocol (CDP).
+"""Headless Chromium for the studio's browser tests and the demo's screenshots, driven over
+the DevTools protocol (CDP).
 
 ``find_chromium`` finds the Debian package's binary, installing ``chromium`` and
 ``chromium-driver`` with apt when running as root and they are missing (CI's fresh machine);
@@ -26,7 +27,7 @@ from websockets.sync.client import ClientConnection, connect
 CHROMIUM_CANDIDATES: Final[tuple[str, ...]] = ("/usr/bin/chromium", "chromium", "chromium-browser")
 APT_PACKAGES: Final[tuple[str, ...]] = ("chromium", "chromium-driver")
 APT_TIMEOUT_S: Final[float] = 900.0
-"""An apt install of Chromium is about 480 MB (notes/twin-and-studio.md §4.1)."""
+"""An apt install of Chromium is about 480 MB (115 Debian packages)."""
 
 START_TIMEOUT_S: Final[float] = 30.0
 CALL_TIMEOUT_S: Final[float] = 30.0
@@ -151,8 +152,9 @@ class Browser:
             pages = [t for t in targets if t.get("type") == "page"]
             if pages:
                 url = pages[0]["webSocketDebuggerUrl"]
-                opening = connect(url, max_size=CDP_MAX_MESSAGE_BYTES, open_timeout=10)
-                return self._stack.enter_context(opening)
+                conn = connect(url, max_size=CDP_MAX_MESSAGE_BYTES, open_timeout=10)
+                self._stack.callback(conn.close)
+                return conn
             time.sleep(0.1)
         raise TimeoutError("chromium opened no page target")
 
@@ -256,3 +258,28 @@ class Browser:
             except subprocess.TimeoutExpired:
                 self._process.kill()
                 self._process.wait()
+
+
+RENDER_SETTLE_S: Final[float] = 3.0
+"""Time a page gets to draw a change before a screenshot (WebGL on SwiftShader, 2 cores)."""
+
+
+def page_screenshot(page: Browser, path: Path, settle_s: float = RENDER_SETTLE_S) -> Path:
+    """Let the studio's page draw, close viser's "software WebGL" notice, take a PNG."""
+    page.pump(settle_s)
+    page.evaluate(
+        "[...document.querySelectorAll('button')].filter(b => b.textContent.trim() === ''"
+        " && b.parentElement && b.parentElement.textContent.includes('Software WebGL'))"
+        ".forEach(b => b.click())"
+    )
+    page.pump(0.5)
+    return page.screenshot(path)
+
+
+def scroll_to_button(page: Browser, label: str) -> None:
+    """Scroll the page's control panel to the button labelled ``label``."""
+    page.evaluate(
+        "[...document.querySelectorAll('button')]"
+        f".filter(b => b.textContent.trim() === {label!r})"
+        ".forEach(b => b.scrollIntoView({block: 'center'}))"
+    )
