@@ -86,6 +86,10 @@ JOB_WORKERS: Final[int] = 1
 """Job worker threads per service: long work runs one job at a time unless a service asks for
 more (training and village builds each use the whole machine)."""
 
+MAX_PENDING_JOBS: Final[int] = 64
+"""Queued and running jobs one service holds at most; a new job past it is refused with
+``too_many_jobs`` (a job already done, queued or running is still answered)."""
+
 JOB_STOP_GRACE_S: Final[float] = 2.0
 """How long a stopping service waits for running jobs to reach their next progress report
 (where they unwind as interrupted) before it marks them interrupted and exits."""
@@ -299,6 +303,7 @@ class ServiceRuntime:
     instance: str = field(default_factory=instance_name)
     data_dir: Path | None = None
     job_workers: int = JOB_WORKERS
+    max_pending_jobs: int = MAX_PENDING_JOBS
 
     def __post_init__(self) -> None:
         keys.chunk(self.service, "service")
@@ -306,6 +311,9 @@ class ServiceRuntime:
         self.metrics = rpc_metrics(self.service)
         self._served: dict[str, _Served] = {}
         self._stop = threading.Event()
+        self._pending = 0
+        """Jobs this process queued or runs; capped at max_pending_jobs."""
+        self._pending_lock = threading.Lock()
         self._started_unix_s = time.time()
         self._bound_metrics_port: int | None = None
         self.session: zenoh.Session | None = None
@@ -531,7 +539,12 @@ class ServiceRuntime:
             raise JobsUnavailableError("the service is stopping: submit again once it is back")
         # The canonical request: re-encoded after validation, so a JSON and a msgpack caller
         # of the same request share one job.
-        submission = store.submit(name, codec.encode(request))
+        with self._pending_lock:
+            submission = store.submit(
+                name, codec.encode(request), accept_new=self._pending < self.max_pending_jobs
+            )
+            if submission.run:
+                self._pending += 1
         record = submission.record
         if submission.run:
             answer = "started" if record.attempts == 0 else "resumed"
@@ -558,10 +571,21 @@ class ServiceRuntime:
             logger().warning("job_progress_not_published", job_id=progress.job_id, reason=str(exc))
 
     def _run_job(self, served: _ServedJob, job_id: str, request: Message) -> None:
-        store, metrics = self.store, self.job_metrics
+        metrics = self.job_metrics
         assert metrics is not None
         name = served.procedure.name
         metrics.queued.labels(service=self.service).dec()
+        try:
+            self._run_job_in_store(served, job_id, request, name)
+        finally:
+            with self._pending_lock:
+                self._pending -= 1
+
+    def _run_job_in_store(
+        self, served: _ServedJob, job_id: str, request: Message, name: str
+    ) -> None:
+        store, metrics = self.store, self.job_metrics
+        assert metrics is not None
         if store is None or self._jobs_stopping.is_set():
             return  # the stopping service marks it interrupted
 

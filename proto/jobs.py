@@ -83,6 +83,12 @@ class JobsUnavailableError(ServiceError):
     code = "jobs_unavailable"
 
 
+class TooManyJobsError(ServiceError):
+    """A new job while the service already holds its cap of queued and running jobs."""
+
+    code = "too_many_jobs"
+
+
 class JobInterrupted(Exception):
     """Raised by a progress sink inside ``work`` when the service is stopping."""
 
@@ -206,17 +212,24 @@ class JobStore:
                 raise
             self._db.execute("COMMIT")
 
-    def submit(self, procedure: str, request: bytes) -> Submission:
+    def submit(self, procedure: str, request: bytes, accept_new: bool = True) -> Submission:
         """Get the job of this request, or create it; says whether it must run now.
 
         New jobs and failed or interrupted ones are (re)queued and must run; done, queued
-        and running ones are answered as they stand.
+        and running ones are answered as they stand. With ``accept_new`` False a job that
+        would have to run raises TooManyJobsError and nothing is written.
         """
         digest = request_hash(procedure, request)
         job_id = f"{self.service}-{digest[:JOB_HASH_HEX]}"
         now = self._clock()
         with self._transaction() as db:
             row = db.execute("SELECT state FROM jobs WHERE job_id = ?", (job_id,)).fetchone()
+            if not accept_new and (row is None or row[0] in _RERUN):
+                raise TooManyJobsError(
+                    "the service holds as many queued and running jobs as it takes: "
+                    "submit again when one has finished",
+                    field="job",
+                )
             if row is None:
                 db.execute(
                     "INSERT INTO jobs (job_id, request_hash, procedure, state, created_unix_s,"

@@ -7,11 +7,13 @@ have the same small interface::
     close()
 
 ``on_done`` is called in the caller's thread with each result as it finishes (in finishing
-order), so a service can publish job progress. A task that raises is run once more; if it
-raises again its slot holds a ``PatchFailure`` (the patch id, the error text, the attempts),
-not an exception: one broken patch does not lose the others' plans, and the caller decides
-(the plan procedure reports the patch as failed). ``PatchFailure`` has ``complete = False``,
-``coverage = 0.0`` and ``stop = "failed"`` so summaries read both kinds alike.
+order), so a service can publish job progress. A task that raises, or whose worker dies (a
+killed worker breaks the local pool, which is replaced), is run once more and logged as
+``patch_retry``; if it raises again its slot holds a ``PatchFailure`` (the patch id, the error
+text, the attempts), not an exception: one broken patch does not lose the others' plans, and
+the caller decides (the plan procedure reports the patch as failed). ``PatchFailure`` has
+``complete = False``, ``coverage = 0.0`` and ``stop = "failed"`` so summaries read both kinds
+alike.
 
 ``LocalExecutor`` uses a ``concurrent.futures.ProcessPoolExecutor`` over the **spawn** context,
 never fork: a process forked after a Zenoh session was opened hangs on its own ``zenoh.open``
@@ -25,13 +27,20 @@ from __future__ import annotations
 import multiprocessing
 import os
 import threading
+import time
 import traceback
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from typing import Any, Final, Protocol
 
+from proto.observe import logger
 from services.planner.tasks import PatchPlan, PatchTask, solve_patch
+
+PARENT_POLL_S: Final[float] = 0.5
+"""How often a pool worker checks that the process that spawned it is still there. A spawned
+worker does not die with a killed service (it waits on a queue whose write end its siblings
+hold); without this it would idle for ever, holding its memory."""
 
 ATTEMPTS: Final[int] = 2
 """Runs of a task before it is reported failed: the first, and one retry (a crashed worker or
@@ -84,6 +93,30 @@ def _error_text(exc: BaseException) -> str:
     return "".join(traceback.format_exception(type(exc), exc, exc.__traceback__)).strip()
 
 
+def _log_retry(executor: str, task: PatchTask, attempt: int, exc: BaseException) -> None:
+    """One ``patch_retry`` line per rerun: how often a worker dies shows in the service log."""
+    logger().warning(
+        "patch_retry",
+        executor=executor,
+        patch_id=task.patch_id,
+        attempt=attempt,
+        attempts=ATTEMPTS,
+        reason=f"{type(exc).__name__}: {exc}",
+    )
+
+
+def _exit_with_parent(parent_pid: int) -> None:
+    """A pool worker's initializer: a daemon thread that ends the worker once its parent is
+    gone (reparented: ``os.getppid()`` is no longer ``parent_pid``)."""
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(PARENT_POLL_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
 class LocalExecutor:
     """Tasks on a pool of ``max_workers`` spawned processes (created on first use).
 
@@ -101,7 +134,10 @@ class LocalExecutor:
         with self._lock:
             if self._pool is None:
                 self._pool = ProcessPoolExecutor(
-                    self.max_workers, mp_context=multiprocessing.get_context("spawn")
+                    self.max_workers,
+                    mp_context=multiprocessing.get_context("spawn"),
+                    initializer=_exit_with_parent,
+                    initargs=(os.getpid(),),
                 )
             return self._pool
 
@@ -128,6 +164,7 @@ class LocalExecutor:
                     result: PatchResult = fut.result()
                 except Exception as exc:  # the task's own error, or a lost worker
                     if attempts[i] < ATTEMPTS:
+                        _log_retry("local", tasks[i], attempts[i] + 1, exc)
                         submit(i)
                         continue
                     result = PatchFailure(tasks[i].patch_id, _error_text(exc), attempts[i])
@@ -235,6 +272,7 @@ class RayExecutor:
                     result: PatchResult = ray.get(ref)
                 except Exception as exc:  # RayTaskError wraps the task's error; or a lost worker
                     if attempts[i] < ATTEMPTS:
+                        _log_retry("ray", tasks[i], attempts[i] + 1, exc)
                         submit(i)
                         continue
                     result = PatchFailure(tasks[i].patch_id, _error_text(exc), attempts[i])

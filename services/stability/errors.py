@@ -7,7 +7,8 @@ the oracle cannot take and for a solver that did not finish. Each carries a ``co
 StabilityError                  base (proto.errors.ServiceError)
 ├── BadStructureError           bad_structure: malformed block list (shape, dtype, ids, mass)
 │   ├── OverlappingBlocksError  overlapping_blocks: two blocks claim one cell
-│   └── BlockOutsideGridError   block_outside_grid: a cell below the ground layer (k < 0)
+│   ├── BlockOutsideGridError   block_outside_grid: a cell below the ground layer (k < 0)
+│   └── StructureTooLargeError  structure_too_large: more blocks than one LP takes
 ├── BadLoadError                bad_load: a NaN/negative load, a load or foot on an empty cell
 ├── BadSettingsError            bad_settings: a capacity or weight that is not positive, finite
 ├── UnknownBlockTypeError       unknown_block_type: a brick size or id no library lists
@@ -40,6 +41,10 @@ class OverlappingBlocksError(BadStructureError):
 
 class BlockOutsideGridError(BadStructureError):
     code = "block_outside_grid"
+
+
+class StructureTooLargeError(BadStructureError):
+    code = "structure_too_large"
 
 
 class BadLoadError(StabilityError):

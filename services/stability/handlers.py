@@ -6,6 +6,8 @@ Translates between the contract (``proto.stability``) and the oracle's own types
 
 from __future__ import annotations
 
+from typing import Final
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -33,7 +35,11 @@ from proto.stability import (
 from services.stability import types as t
 from services.stability.certify import certify
 from services.stability.equilibrium import analyse
-from services.stability.errors import StructureError, UnknownBlockTypeError
+from services.stability.errors import (
+    StructureError,
+    StructureTooLargeError,
+    UnknownBlockTypeError,
+)
 from services.stability.fe import fe_analyse
 from services.stability.formats import read_brickgpt, read_stablelego
 from services.stability.loadmap import load_map
@@ -58,8 +64,27 @@ def blocks_from_structure(structure: Structure) -> list[t.Block]:
     return blocks
 
 
+MAX_LP_BLOCKS: Final[int] = 25_000
+"""Blocks one request may hold: its LP has ROWS_PER_BLOCK rows a block and a few columns a
+contact, and HiGHS runs without an iteration limit, so the cap bounds a call's time and
+memory. A 100,000-voxel target (the planner's cap) in 2x4 blocks is 12,500; past it the
+request is refused before any LP is built."""
+
+
 def blocks_of(structure: StructureInput) -> list[t.Block]:
-    """The blocks a request names, read from whichever form it came in."""
+    """The blocks a request names, read from whichever form it came in; at most
+    MAX_LP_BLOCKS of them (StructureTooLargeError, field "structure")."""
+    blocks = _read_blocks(structure)
+    if len(blocks) > MAX_LP_BLOCKS:
+        raise StructureTooLargeError(
+            f"{len(blocks):,} blocks, over the cap of {MAX_LP_BLOCKS:,} one analysis takes: "
+            "analyse the structure in parts",
+            field="structure",
+        )
+    return blocks
+
+
+def _read_blocks(structure: StructureInput) -> list[t.Block]:
     if structure.blocks is not None:
         return [
             t.Block(b.block_id, np.asarray(b.cells, dtype=np.int64).reshape(-1, 3), b.mass_kg)

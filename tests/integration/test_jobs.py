@@ -85,9 +85,15 @@ def _until_reachable(client: Client, service: str) -> None:
 
 @contextmanager
 def running(
-    endpoint: str, client: Client, data_dir: Path, counter: Counter
+    endpoint: str, client: Client, data_dir: Path, counter: Counter, max_pending_jobs: int = 64
 ) -> Iterator[ServiceRuntime]:
-    runtime = ServiceRuntime(SERVICE, SITE, BusConfig(connect=(endpoint,)), data_dir=data_dir)
+    runtime = ServiceRuntime(
+        SERVICE,
+        SITE,
+        BusConfig(connect=(endpoint,)),
+        data_dir=data_dir,
+        max_pending_jobs=max_pending_jobs,
+    )
     runtime.serve_job(COUNT, counter)
     ready = threading.Event()
     thread = threading.Thread(target=runtime.run, kwargs={"ready": ready.set})
@@ -192,6 +198,26 @@ def test_failing_work_is_a_structured_error_and_the_service_survives(
 
         assert client.run_job(COUNT, CountRequest(n=4), timeout_s=5).total == 6
         assert _sample(runtime, "lt_jobs_total", procedure="count", outcome="failed") == 3
+
+
+def test_jobs_past_the_cap_are_refused_and_nothing_accepted_is_lost(
+    router_endpoint: str, client: Client, tmp_path: Path
+) -> None:
+    counter = Counter(step_s=0.05)
+    with running(router_endpoint, client, tmp_path, counter, max_pending_jobs=2):
+        first = client.submit(COUNT, CountRequest(n=20))
+        second = client.submit(COUNT, CountRequest(n=21))  # queued behind the first
+        with pytest.raises(RemoteError) as refused:
+            client.submit(COUNT, CountRequest(n=22))
+        assert refused.value.error.code == "too_many_jobs"
+        assert refused.value.error.service == SERVICE
+        again = client.submit(COUNT, CountRequest(n=20))  # an accepted job is still answered
+        assert again.job_id == first.job_id and again.from_store
+        assert client.wait(COUNT, first.job_id, timeout_s=10).total == sum(range(20))
+        assert client.wait(COUNT, second.job_id, timeout_s=10).total == sum(range(21))
+        # the refused job left nothing in the store, and is accepted once there is room
+        assert client.run_job(COUNT, CountRequest(n=22), timeout_s=10).total == sum(range(22))
+        assert counter.runs == {20: 1, 21: 1, 22: 1}
 
 
 def test_unknown_jobs_unfinished_jobs_and_bad_input(

@@ -17,6 +17,7 @@ from proto.jobs import (
     JobPool,
     JobStore,
     RateLimitedSink,
+    TooManyJobsError,
     UnknownJobError,
     job_id_for,
     request_hash,
@@ -205,3 +206,19 @@ def test_job_keys() -> None:
     for key in ("lt/local/@v1/jobs/**", "lt/local/@v1/jobs/planner-$*/result", "lt/local/x"):
         with pytest.raises(keys.KeyExprError):
             keys.parse_job(key)
+
+
+def test_a_store_that_accepts_no_new_job_writes_nothing(tmp_path: Path) -> None:
+    with JobStore.for_service(tmp_path, "svc") as store:
+        done = store.submit("count", b"a").record.job_id
+        store.mark_done(done, b"result")
+        queued = store.submit("count", b"b").record.job_id
+        failed = store.submit("count", b"c").record.job_id
+        store.mark_failed(failed, ErrorReply(code="refused", message="no"))
+        assert store.submit("count", b"a", accept_new=False).run is False
+        assert store.submit("count", b"b", accept_new=False).record.job_id == queued
+        for request in (b"c", b"d"):  # a rerun and a new job would have to run: refused
+            with pytest.raises(TooManyJobsError):
+                store.submit("count", request, accept_new=False)
+        assert store.status(failed).state == "failed"
+        assert store.get(job_id_for("svc", "count", b"d")) is None

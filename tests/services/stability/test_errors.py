@@ -16,6 +16,7 @@ from services.stability.errors import (
     BlockOutsideGridError,
     OverlappingBlocksError,
     StabilityError,
+    StructureTooLargeError,
     UnknownBlockTypeError,
 )
 from services.stability.examples import place, stack
@@ -134,3 +135,34 @@ def test_stances_must_match_the_steps() -> None:
     with pytest.raises(BadLoadError) as err:
         certify(stack(3), [[], []])
     assert err.value.field == "stances"
+
+
+@pytest.mark.parametrize("procedure", ["analyse", "certify", "load_map", "fe"])
+def test_a_structure_past_the_lp_cap_is_refused_before_any_lp(
+    procedure: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from proto.stability import (
+        AnalyseRequest,
+        BlockCells,
+        CertifyRequest,
+        FeRequest,
+        LoadMapRequest,
+        StructureInput,
+    )
+    from services.stability import handlers
+
+    monkeypatch.setattr(handlers, "MAX_LP_BLOCKS", 2)
+    column = [BlockCells(block_id=f"b{k}", cells=np.array([[0, 0, k]])) for k in range(3)]
+    structure = StructureInput(blocks=column)
+    call = {
+        "analyse": lambda: handlers.handle_analyse(AnalyseRequest(structure=structure)),
+        "certify": lambda: handlers.handle_certify(CertifyRequest(structure=structure)),
+        "load_map": lambda: handlers.handle_load_map(LoadMapRequest(structure=structure)),
+        "fe": lambda: handlers.handle_fe(FeRequest(structure=structure)),
+    }[procedure]
+    with pytest.raises(StructureTooLargeError) as refused:
+        call()
+    assert refused.value.code == "structure_too_large" and refused.value.field == "structure"
+    assert "3 blocks" in refused.value.message
+    monkeypatch.setattr(handlers, "MAX_LP_BLOCKS", 3)
+    call()  # at the cap: answered
