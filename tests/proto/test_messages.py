@@ -76,6 +76,7 @@ from proto.planner import (
     PlanRequest,
 )
 from proto.site import LiveService, SiteStatus
+from proto.skins import Panel, SkinLayout
 from proto.stability import (
     AnalyseReply,
     AnalyseRequest,
@@ -539,6 +540,12 @@ EXAMPLES: dict[type[Message], Message] = {
         n_elements=1,
         n_dofs=24,
         solve_s=0.01,
+    ),
+    Panel: Panel(module="2x2", face="+x", cells=[(3, 0, 2), (3, 1, 2), (3, 0, 3), (3, 1, 3)]),
+    SkinLayout: SkinLayout(
+        panels=[Panel(module="2x1", face="-y", cells=[(0, 0, 0), (1, 0, 0)])],
+        bare={"+x": [(2, 0, 0)]},
+        openings=1,
     ),
     Empty: Empty(),
     ErrorReply: ErrorReply(code="bad_mesh", message="no faces", field="mesh", service="voxeliser"),
