@@ -198,3 +198,19 @@ def test_a_panel_with_no_moment_to_go_in_is_reported_unreachable() -> None:
     assert [p for p, _ in order.unreachable] == [len(layout.panels)]
     assert "covers its stance" in order.unreachable[0][1]
     assert order_problems(blocks, layout, order_with_skin(blocks, layout).steps) == []
+
+
+def test_a_layout_that_knows_the_order_lays_only_placeable_panels() -> None:
+    # two-course blocks staggered by one course against the face grid: a 2x2 over courses
+    # 1-2 would be carried and covered by the same block, so the layout lays 2x1s instead
+    blocks = [BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(0, 0, 0))] + [
+        BlockPlacement(block="2x2x2", yaw_quarter_turns=0, anchor=(0, 0, k)) for k in (1, 3)
+    ]
+    cells = _box(2, 2, 5)
+    blind = skin_layout(cells)
+    aware = skin_layout(cells, blocks=blocks)
+    assert order_with_skin(blocks, blind).unreachable  # the blind layout has stuck panels
+    order = order_with_skin(blocks, aware)
+    assert order.unreachable == () and order_problems(blocks, aware, order.steps) == []
+    assert len(aware.panels) >= len(blind.panels) - 4 and aware.panels
+    _assert_sound(cells, aware.panels)
