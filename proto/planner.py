@@ -1,4 +1,5 @@
-"""Calls of the planner service: block patterns (§3.2.2) and build sequences (§3.3)."""
+"""Calls of the planner service: block patterns (§3.2.2), build sequences (§3.3) and skins in
+the build order (§5.2.3)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,8 @@ from pydantic import Field
 from proto.lattice import SNAP_FIT_FRESH_N
 from proto.messages import Cells, Index3, Message, Structure, VoxelGrid
 from proto.procedures import JobProcedure, Procedure
+from proto.skins import WALL_FACES, Face, SkinLayout
+from proto.stability import Load
 
 PatternStrategy = Literal["greedy", "ilp"]
 PlanStrategy = Literal["rl", "search"]
@@ -159,10 +162,40 @@ class PatchesReply(Message):
     symmetry: list[str]
 
 
+class SkinRequest(Message):
+    """Clad a planned structure (§5.2.3): its blocks in build order, the faces to clad (the
+    four walls by default; "+z" adds top skins) and the (cell, face) pairs the target leaves
+    open."""
+
+    structure: Structure
+    faces: list[Face] = Field(default_factory=lambda: list(WALL_FACES), min_length=1)
+    openings: list[tuple[Index3, Face]] = Field(default_factory=list, max_length=100_000)
+
+
+class SkinStep(Message):
+    """One entry of the clad build order: a block of the structure (its index) or a panel
+    (its index in ``panels``)."""
+
+    kind: Literal["block", "panel"]
+    index: int
+
+
+class SkinReply(Message):
+    """The skin: the layout (only panels with a moment to be placed in the given order), the
+    build order with the panels in it, and the panels' weight as the stability service's
+    point loads on the cells that carry them."""
+
+    layout: SkinLayout
+    steps: list[SkinStep]
+    loads: list[Load]
+    panel_mass_kg: float
+
+
 SERVICE: Final[str] = "planner"
 
 PATTERN: Final = Procedure(SERVICE, "pattern", PatternRequest, PatternReply)
 
 PATCHES: Final = Procedure(SERVICE, "patches", PatchesRequest, PatchesReply)
+SKIN: Final = Procedure(SERVICE, "skin", SkinRequest, SkinReply)
 PLAN: Final = JobProcedure(SERVICE, "plan", PlanRequest, PlanReply)
 """A job: answers ``JobSubmitted`` at once, publishes progress, stores the ``PlanReply``."""

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from proto.errors import ServiceError, target_cells
+from proto.catalog import BlockNameError, placement_cells
+from proto.errors import BadTargetError, ServiceError, target_cells
 from proto.messages import BlockPlacement, Structure
 from proto.planner import (
     PatchBox,
@@ -15,7 +16,11 @@ from proto.planner import (
     PatternRequest,
     PlanReply,
     PlanRequest,
+    SkinReply,
+    SkinRequest,
+    SkinStep,
 )
+from proto.skins import panel_mass_kg
 from services.planner.buildability import CertifyOracle, RobotSetup, StateOracle
 from services.planner.executors import Executor
 from services.planner.learn import TrainSettings, describe
@@ -30,6 +35,7 @@ from services.planner.plan import (
 )
 from services.planner.registry import ModelRegistry
 from services.planner.search import SearchSettings
+from services.planner.skins import order_with_skin, panel_loads, skin_layout
 from services.planner.tasks import PatchPlan, PatchTask
 
 
@@ -208,6 +214,33 @@ def handle_patches(request: PatchesRequest) -> PatchesReply:
         ],
         unique_patches=len(dec.unique_ids),
         symmetry=[f"{pl.axis}={pl.position_cells:g}" for pl in dec.planes],
+    )
+
+
+def handle_skin(request: SkinRequest) -> SkinReply:
+    """The skin of a planned structure, laid for its build order (services.planner.skins)."""
+    blocks = list(request.structure.blocks)
+    if not blocks:
+        raise BadTargetError("the structure has no blocks: plan it first", field="structure")
+    try:
+        cells = np.concatenate(
+            [placement_cells(b.block, b.yaw_quarter_turns, b.anchor) for b in blocks]
+        )
+    except BlockNameError as exc:
+        raise BadTargetError(str(exc), field="structure.blocks") from exc
+    if len({tuple(c) for c in cells.tolist()}) != len(cells):
+        raise BadTargetError("two blocks share a cell", field="structure.blocks")
+    if len(cells) > MAX_PLAN_VOXELS:
+        raise BadTargetError(
+            f"{len(cells):,} voxels, over the cap of {MAX_PLAN_VOXELS:,}", field="structure"
+        )
+    layout = skin_layout(cells, request.faces, request.openings, blocks=blocks)
+    order = order_with_skin(blocks, layout)
+    return SkinReply(
+        layout=layout,
+        steps=[SkinStep(kind=kind, index=i) for kind, i in order.steps],
+        loads=panel_loads(layout),
+        panel_mass_kg=sum(panel_mass_kg(p.module) for p in layout.panels),
     )
 
 

@@ -23,7 +23,7 @@ from proto.client import Client
 from proto.errors import ServiceError
 from proto.jobs import ProgressSink
 from proto.observe import JOB_DURATION_BUCKETS_S
-from proto.planner import PATCHES, PATTERN, PLAN, SERVICE, PlanReply, PlanRequest
+from proto.planner import PATCHES, PATTERN, PLAN, SERVICE, SKIN, PlanReply, PlanRequest
 from proto.stability import (
     ANALYSE,
     CERTIFY,
@@ -36,7 +36,7 @@ from proto.stability import (
 )
 from services.planner.buildability import CertifyOracle, CertifyOutcome, Stance, StateOracle
 from services.planner.executors import Executor, LocalExecutor, RayExecutor
-from services.planner.handlers import handle_patches, handle_pattern, handle_plan
+from services.planner.handlers import handle_patches, handle_pattern, handle_plan, handle_skin
 from services.planner.registry import ModelRegistry
 
 CERTIFY_TIMEOUT_S: Final[float] = 600.0
@@ -203,5 +203,6 @@ def build(
 
     runtime.serve(PATTERN, handle_pattern)
     runtime.serve(PATCHES, handle_patches)
+    runtime.serve(SKIN, handle_skin)
     runtime.serve_job(PLAN, plan)
     return runtime

@@ -12,11 +12,24 @@ import pytest
 
 from deploy.cli import main as cli_main
 from deploy.site import Site
+from proto import codec
 from proto.client import connect
 from proto.errors import RemoteError
 from proto.evolver import EVOLVE, EvolveRequest
 from proto.messages import VoxelGrid
-from proto.planner import PATCHES, PATTERN, PLAN, PatchesRequest, PatternRequest, PlanRequest
+from proto.planner import (
+    PATCHES,
+    PATTERN,
+    PLAN,
+    SKIN,
+    PatchesRequest,
+    PatternRequest,
+    PlanRequest,
+    SkinRequest,
+)
+from proto.skins import panel_weight_n
+from proto.stability import ANALYSE, AnalyseRequest, StructureInput
+from proto.voxeliser import VOXELISE, VoxeliseRequest
 from tests.support import free_port
 
 pytestmark = pytest.mark.integration
@@ -158,6 +171,38 @@ def test_patches_are_the_planners_grid(site: Site) -> None:
     assert len(reply.patches) == 2
     assert sum(p.voxels for p in reply.patches) == len(slab)
     assert all(max(p.extent) <= 16 for p in reply.patches)
+
+
+def test_skin_of_a_planned_structure_over_the_bus(site: Site) -> None:
+    with connect(site=SITE, endpoint=site.endpoint, timeout_s=120) as client:
+        voxels = client.call(VOXELISE, VoxeliseRequest(structure="cantilever-half"))
+        plan = client.run_job(
+            PLAN,
+            PlanRequest(target=voxels.grid, name="cantilever-half", strategy="search"),
+            timeout_s=300,
+        )
+        skin = client.call(
+            SKIN, SkinRequest(structure=plan.structure, faces=["+x", "-x", "+y", "-y", "+z"])
+        )
+        n_blocks = len(plan.structure.blocks)
+        assert [s.index for s in skin.steps if s.kind == "block"] == list(range(n_blocks))
+        panels = [s.index for s in skin.steps if s.kind == "panel"]
+        assert sorted(panels) == list(range(len(skin.layout.panels))) and panels
+        weight_n = sum(panel_weight_n(p.module) for p in skin.layout.panels)
+        assert sum(x.force_n for x in skin.loads) == pytest.approx(weight_n)
+        document = codec.encode(plan.structure, codec.JSON).decode()
+        structure = StructureInput(document=document, format="lattice")
+        bare = client.call(ANALYSE, AnalyseRequest(structure=structure))
+        clad = client.call(ANALYSE, AnalyseRequest(structure=structure, loads=skin.loads))
+        load_n = sum(v.compression_n for v in clad.blocks) - sum(
+            v.compression_n for v in bare.blocks
+        )
+        assert load_n > 0
+        with pytest.raises(RemoteError) as refused:
+            client.call(
+                SKIN, SkinRequest(structure=plan.structure.model_copy(update={"blocks": []}))
+            )
+        assert refused.value.error.code == "bad_target"
 
 
 def test_evolve_grows_a_one_course_cantilever_and_builds_it(

@@ -74,6 +74,9 @@ from proto.planner import (
     PatternRequest,
     PlanReply,
     PlanRequest,
+    SkinReply,
+    SkinRequest,
+    SkinStep,
 )
 from proto.site import LiveService, SiteStatus
 from proto.skins import Panel, SkinLayout
@@ -540,6 +543,14 @@ EXAMPLES: dict[type[Message], Message] = {
         n_elements=1,
         n_dofs=24,
         solve_s=0.01,
+    ),
+    SkinRequest: SkinRequest(structure=PLACED, faces=["+x", "+z"], openings=[((0, 0, 0), "-y")]),
+    SkinStep: SkinStep(kind="panel", index=0),
+    SkinReply: SkinReply(
+        layout=SkinLayout(panels=[Panel(module="2x1", face="-y", cells=[(0, 0, 0), (1, 0, 0)])]),
+        steps=[SkinStep(kind="block", index=0), SkinStep(kind="panel", index=0)],
+        loads=[Load(cell=(0, 0, 0), force_n=0.1)],
+        panel_mass_kg=0.04,
     ),
     Panel: Panel(module="2x2", face="+x", cells=[(3, 0, 2), (3, 1, 2), (3, 0, 3), (3, 1, 3)]),
     SkinLayout: SkinLayout(

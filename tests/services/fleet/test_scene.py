@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from pydantic import ValidationError
 
 from proto.fleet import Feed, Handoff, Pose, SceneStructure, VillageScene, robot_id
 from proto.lattice import PITCH_M
@@ -69,7 +70,6 @@ def test_a_handoff_is_decoded_with_its_order_unchanged() -> None:
             "blocks",
         ),
         ({"supports": [WALL[0]]}, "supports"),
-        ({"cells": np.zeros((4, 2), dtype=np.int32)}, "cells"),
     ],
 )
 def test_a_handoff_that_is_not_the_certified_structure_is_refused(
@@ -78,6 +78,11 @@ def test_a_handoff_that_is_not_the_certified_structure_is_refused(
     with pytest.raises(SceneError) as err:
         decode_handoff(handoff(**change))
     assert err.value.field == field and err.value.code == "bad_scene"
+
+
+def test_cells_that_are_not_n_by_3_are_refused_by_the_contract_itself() -> None:
+    with pytest.raises(ValidationError, match=r"\(n, 3\)"):
+        handoff(cells=np.zeros((4, 2), dtype=np.int32))
 
 
 @pytest.mark.parametrize("yaw", [0, 1, 2, 3])
