@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from deploy.pictures import contact_sheet
+from deploy.pictures import clad_colours, contact_sheet
 from proto.lattice import CELL_MASS_KG
 from proto.messages import BlockPlacement
 from proto.skins import FACES, panel_mass_kg
@@ -34,8 +34,6 @@ from services.voxeliser.handlers import handle_voxelise
 
 T_SNAP_N = (40.0, 20.0, 10.0)
 """Snap capacities the clad structure is analysed at (Figs. 3.6-3.7 sweep 4-400 N)."""
-STRUCTURE_RGB = np.array([200, 190, 170], dtype=np.float64)
-MODULE_RGB = {"2x2": np.array([40, 140, 150.0]), "2x1": np.array([230, 140, 40.0])}
 
 
 def clad(name: str, out: Path, executor: LocalExecutor) -> dict[str, object]:
@@ -67,11 +65,7 @@ def clad(name: str, out: Path, executor: LocalExecutor) -> dict[str, object]:
         failing[t_snap_n] = (len(bare.failing), len(dressed.failing))
     t_analyse = time.perf_counter()
 
-    index = {tuple(c): n for n, c in enumerate(cells.tolist())}
-    tinted = np.tile(STRUCTURE_RGB, (len(cells), 1))
-    for p in layout.panels:  # each covered cell in its panel's colour (the last one wins)
-        for c in p.cells:
-            tinted[index[(int(c[0]), int(c[1]), int(c[2]))]] = MODULE_RGB[p.module]
+    tinted = clad_colours(cells, layout.panels)
     picture = out / f"{name}-clad.png"
     out.mkdir(parents=True, exist_ok=True)
     modules = Counter(p.module for p in layout.panels)

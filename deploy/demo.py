@@ -25,7 +25,10 @@ Each stage is a client of the bus and adds one section to ``report.html``:
 9. the studio (§1.4, Chapter 8): the browser page in headless Chromium, clicked through as a
    user does: a structure loaded, analysed (the verdict ramp), supported, planned, its build
    played by the twin's robots, and a village of two copies built by the fleet; a screenshot
-   of each stage.
+   of each stage;
+10. skins (§5.2.3, Figure 5.10): the tiny house planned, clad in 2x2 and 2x1 panels laid for
+    its build order by the planner's ``skin`` procedure, and analysed bare and clad, the
+    panels' weight on the blocks that carry them.
 
 Later stages join here as they land, so the demo always shows the whole system as it is.
 """
@@ -34,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import html
+import itertools
 import json
 import secrets
 import shutil
@@ -57,7 +61,7 @@ from deploy.cli_planner import plan_summary, save_plan_picture
 from deploy.cli_stability import analyse_structure, fe_cells, unstable_voxels, verdict_cells
 from deploy.cli_twin import save_build_picture, save_path_picture
 from deploy.cli_voxel import voxelise_summary, write_voxel_outputs
-from deploy.pictures import contact_sheet
+from deploy.pictures import clad_colours, contact_sheet
 from deploy.site import Site, free_loopback_port
 from proto import codec, keys
 from proto.bridge import (
@@ -75,9 +79,9 @@ from proto.client import Client, connect
 from proto.evolver import EVOLVE, SUPPORTS, EvolveRequest, SupportsRequest
 from proto.fleet import BUILD as FLEET_BUILD
 from proto.fleet import FleetBuildRequest, Pose, SceneStructure, VillageScene
-from proto.lattice import SNAP_FIT_FRESH_N
+from proto.lattice import CELL_MASS_KG, SNAP_FIT_FRESH_N
 from proto.messages import Empty
-from proto.planner import PATTERN, PLAN, PatternRequest, PlanRequest
+from proto.planner import PATTERN, PLAN, SKIN, PatternRequest, PlanRequest, SkinRequest
 from proto.procedures import info
 from proto.stability import (
     ANALYSE,
@@ -664,6 +668,74 @@ def bridge_stage(client: Client, out: Path) -> dict[str, Any]:
     }
 
 
+# -- stage 10: skins ---------------------------------------------------------------------------
+
+SKIN_STRUCTURE: Final[str] = "tiny-house-v1"
+"""The structure clad like the Fab 26 tiny house (Figure 5.10)."""
+SKIN_FACES: Final[tuple[str, ...]] = ("+x", "-x", "+y", "-y", "+z")
+SKIN_T_SNAP_N: Final[tuple[float, ...]] = (40.0, 10.0)
+
+
+def skins_stage(client: Client, out: Path) -> dict[str, Any]:
+    """The tiny house planned (search), clad by the planner's ``skin`` procedure for that
+    order, and analysed bare and clad at a fresh and a worn T_snap."""
+    t0 = time.perf_counter()
+    voxels = client.call(VOXELISE, VoxeliseRequest(structure=SKIN_STRUCTURE))
+    plan = client.run_job(
+        PLAN,
+        PlanRequest(target=voxels.grid, name=SKIN_STRUCTURE, strategy="search"),
+        timeout_s=PLAN_JOB_TIMEOUT_S,
+    )
+    t_plan = time.perf_counter()
+    skin = client.call(SKIN, SkinRequest(structure=plan.structure, faces=list(SKIN_FACES)))
+    t_skin = time.perf_counter()
+    document = codec.encode(plan.structure, codec.JSON).decode()
+    structure = StructureInput(document=document, format="lattice")
+    verdicts = []
+    for t_snap_n in SKIN_T_SNAP_N:
+        settings = SolveSettings(t_snap_n=t_snap_n)
+        bare = client.call(ANALYSE, AnalyseRequest(structure=structure, settings=settings))
+        clad = client.call(
+            ANALYSE, AnalyseRequest(structure=structure, loads=skin.loads, settings=settings)
+        )
+        verdicts.append(
+            {"t_snap_n": t_snap_n, "bare": len(bare.failing), "clad": len(clad.failing)}
+        )
+    cells = np.asarray(plan.structure.grid.cells, dtype=np.int64)
+    modules = {m: sum(p.module == m for p in skin.layout.panels) for m in ("2x2", "2x1")}
+    contact_sheet(
+        [
+            (cells, f"{SKIN_STRUCTURE}: {len(cells)} voxels"),
+            (
+                cells,
+                f"clad: {modules['2x2']} 2x2 (teal), {modules['2x1']} 2x1 (orange)",
+                clad_colours(cells, skin.layout.panels),
+            ),
+        ],
+        columns=2,
+        tile_px=(640, 480),
+    ).save(out / "skins.png", "PNG")
+    steps = [s.kind for s in skin.steps]
+    return {
+        "skins": {
+            "structure": SKIN_STRUCTURE,
+            "voxels": len(cells),
+            "blocks": len(plan.structure.blocks),
+            "panels": len(skin.layout.panels),
+            "modules": modules,
+            "bare": sum(len(v) for v in skin.layout.bare.values()),
+            "panel_kg": skin.panel_mass_kg,
+            "voxel_kg": len(cells) * CELL_MASS_KG,
+            "interleaved": sum(
+                1 for a, b in itertools.pairwise(steps) if a == "panel" and b == "block"
+            ),
+            "verdicts": verdicts,
+            "plan_s": t_plan - t0,
+            "skin_ms": (t_skin - t_plan) * 1e3,
+        }
+    }
+
+
 # -- stage 9: the studio page -----------------------------------------------------------------
 
 STUDIO_STRUCTURE: Final[str] = "cantilever-half"
@@ -776,7 +848,7 @@ def run_demo(out: Path, progress: bool = True) -> dict[str, Any]:
         log_dir=out / "logs",
         data_dir=data,
     )
-    bar = tqdm(total=11, desc="demo", unit="stage", file=sys.stderr, disable=not progress)
+    bar = tqdm(total=12, desc="demo", unit="stage", file=sys.stderr, disable=not progress)
     t_start = time.perf_counter()
     bar.set_postfix_str("starting the site")
     summary: dict[str, Any] = {"site": site.name, "report": str(out / "report.html")}
@@ -806,6 +878,9 @@ def run_demo(out: Path, progress: bool = True) -> dict[str, Any]:
             bar.update(1)
             bar.set_postfix_str("bridge")
             summary.update(bridge_stage(client, out))
+            bar.update(1)
+            bar.set_postfix_str("skins")
+            summary.update(skins_stage(client, out))
             bar.update(1)
             bar.set_postfix_str("studio")
             summary.update(studio_stage(client, out))
@@ -1099,8 +1174,29 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
         "<img src='fleet-village.png' width='960'>"
         "<h2>The hardware link (§5.3.2, §5.3.3): the cantilever through the bridge</h2>"
         f"<p>{_bridge_text(summary['bridge'])}</p>"
+        "<h2>Skins (§5.2.3, Figure 5.10): the tiny house clad</h2>"
+        f"{_skins_html(summary['skins'])}"
         "<h2>The studio (§1.4, Chapter 8): the page where the pipeline runs</h2>"
         f"{_studio_html(summary['studio'])}"
+    )
+
+
+def _skins_html(sk: dict[str, Any]) -> str:
+    verdicts = ", ".join(
+        f"at {v['t_snap_n']:g} N {v['bare']} bare / {v['clad']} clad" for v in sk["verdicts"]
+    )
+    return (
+        f"<p>{html.escape(sk['structure'])} ({sk['voxels']} voxels, {sk['blocks']} blocks, "
+        "planned by the search) clad by the planner's <code>skin</code> procedure on its walls "
+        f"and tops: {sk['panels']} panels ({sk['modules']['2x2']} 2x2, "
+        f"{sk['modules']['2x1']} 2x1), laid only where the build order leaves a moment to "
+        f"place them, {sk['bare']} faces left bare, in {sk['skin_ms']:.0f} ms. Each panel goes "
+        "in after the blocks that carry it and before a block covers the stance it is placed "
+        f"from ({sk['interleaved']} runs of panels between blocks). The panels weigh "
+        f"{sk['panel_kg']:.1f} kg on {sk['voxel_kg']:.1f} kg of voxels (12 mm plywood, cut to "
+        "half its area: an assumed 3.6 kg/m^2); the force balance, their weight as point loads "
+        f"on the cells that carry them, fails {verdicts} blocks. Not yet: the twin's collision "
+        "and stance checks do not see the panels.</p><img src='skins.png' width='960'>"
     )
 
 
@@ -1215,6 +1311,13 @@ def summary_text(summary: dict[str, Any]) -> str:
         f"({'the planned sequence' if b['macros_match_plan'] else 'NOT the plan'}), {b['acked']} "
         f"acked, {sum(b['no_macro'].values())} gestures without a macro, paused/resumed "
         f"{b['paused']}/{b['resumed']}; ping median {b['ping_median_ms']:.1f} ms"
+    )
+    sk = summary["skins"]
+    lines.append(
+        f"skins: {sk['structure']} {sk['panels']} panels ({sk['modules']['2x2']} 2x2, "
+        f"{sk['modules']['2x1']} 2x1), {sk['bare']} bare faces, {sk['panel_kg']:.1f} kg; "
+        "failing bare/clad "
+        + ", ".join(f"{v['t_snap_n']:g} N {v['bare']}/{v['clad']}" for v in sk["verdicts"])
     )
     st = summary["studio"]
     lines.append(

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Final
+from typing import Any, Final
 
 import numpy as np
 from numpy.typing import NDArray
@@ -143,4 +143,25 @@ def score_colours(scores: NDArray[np.floating], failing: NDArray[np.bool_]) -> N
     frac = (t - lo)[:, None]
     colours: NDArray[np.float64] = _SCORE_RAMP[lo] * (1 - frac) + _SCORE_RAMP[lo + 1] * frac
     colours[np.asarray(failing, dtype=bool)] = VERDICT_MAGENTA
+    return colours
+
+
+SKIN_RGB: Final[dict[str, tuple[float, float, float]]] = {
+    "bare": (200.0, 190.0, 170.0),
+    "2x2": (40.0, 140.0, 150.0),
+    "2x1": (230.0, 140.0, 40.0),
+}
+"""A clad structure's colours: a cell no panel covers (sand), under a 2x2 (teal) or a 2x1
+(orange) panel."""
+
+
+def clad_colours(cells: NDArray[np.integer], panels: Sequence[Any]) -> NDArray[np.float64]:
+    """Per-cell colours (n, 3) of ``cells``: each cell a panel covers (``panels``: objects
+    with ``module`` and ``cells``, as ``proto.skins.Panel``) in its module's ``SKIN_RGB``
+    colour, the last panel winning; the rest sand."""
+    index = {(int(c[0]), int(c[1]), int(c[2])): n for n, c in enumerate(np.asarray(cells).tolist())}
+    colours = np.tile(np.asarray(SKIN_RGB["bare"]), (len(index), 1))
+    for panel in panels:
+        for c in panel.cells:
+            colours[index[(int(c[0]), int(c[1]), int(c[2]))]] = SKIN_RGB[panel.module]
     return colours
