@@ -39,6 +39,8 @@ bench: $(STAMP)
 	$(BIN)/python bench/twin.py
 	$(BIN)/python bench/fleet.py
 	$(BIN)/python bench/bridge.py
+	$(BIN)/python bench/skins.py
+	$(BIN)/python bench/load.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache
