@@ -42,7 +42,7 @@ from proto.bridge import LINK, RESUME_ROBOT, LinkRequest, RobotRequest
 from proto.bridge import STATUS as BRIDGE_STATUS
 from proto.client import Client
 from proto.errors import LatticeTwinError, ServiceUnavailable
-from proto.evolver import SUPPORTS, SupportsRequest
+from proto.evolver import EVOLVE, SUPPORTS, EvolveReply, EvolveRequest, SupportsRequest
 from proto.fleet import BUILD as FLEET_BUILD
 from proto.fleet import (
     SCENE,
@@ -247,7 +247,7 @@ class Studio:
         self._mirrored_upto = 0
         """Timeline events already sent to the robot: it does each move once, in order."""
         listing = client.call(STRUCTURES, Empty()).structures
-        names = [s.name for s in listing if s.collection == "table-d3"] or [DEFAULT_STRUCTURE]
+        names = [s.name for s in listing] or [DEFAULT_STRUCTURE]  # Table D.3, then the gen-*
         self.server = viser.ViserServer(
             host=host, port=port if port is not None else free_loopback_port(), verbose=False
         )
@@ -274,6 +274,7 @@ class Studio:
             self._inspector = gui.add_markdown("No verdict yet.")
         with gui.add_folder("Plan"):
             plan = gui.add_button("Plan")
+            evolve = gui.add_button("Evolve target")
             self._progress = gui.add_progress_bar(0.0)
         with gui.add_folder("Build"):
             self._step = gui.add_slider("Step", 0, 1, 1, 0, disabled=True)
@@ -328,6 +329,10 @@ class Studio:
         @plan.on_click
         def _(_: viser.GuiEvent[Any]) -> None:
             self._run("plan", self.plan)
+
+        @evolve.on_click
+        def _(_: viser.GuiEvent[Any]) -> None:
+            self._run("evolve", self.evolve)
 
         @play.on_click
         def _(_: viser.GuiEvent[Any]) -> None:
@@ -422,6 +427,10 @@ class Studio:
             self._action.release()
 
     # -- actions: each a client call (or job) and a redraw ---------------------------------
+
+    def pick(self, name: str) -> None:
+        """Choose a structure in the Benchmark dropdown, as a user does (then press Load)."""
+        _set_value(self._structure, name)
 
     def load(self, name: str) -> None:
         """Voxelise a benchmark structure (Table D.3) and show its cells."""
@@ -537,24 +546,75 @@ class Studio:
             reply: PlanReply = self.client.run_job(
                 PLAN, request, timeout_s=self.plan_timeout_s, on_progress=on_progress
             )
-            blocks = structure_blocks(reply.structure)
-            verdict = self._verdict_of(reply.structure, t_snap_n)
-            try:
-                build: BuildReply | None = self.client.run_job(
-                    BUILD,
-                    BuildRequest(name=self.state.structure, blocks=list(reply.structure.blocks)),
-                    timeout_s=self.plan_timeout_s,
-                    on_progress=on_progress,
-                )
-            except ServiceUnavailable:
-                build = None
+            verdict = f"{'buildable' if reply.buildable else f'NOT buildable ({reply.cause})'}"
+            self._show_plan(
+                reply.structure,
+                t_snap_n,
+                reply.buildable,
+                f"plan: {reply.blocks} blocks, coverage {reply.coverage:.0%}, {verdict}",
+                on_progress,
+            )
         finally:
             self._progress.animated = False
+
+    def evolve(self) -> None:
+        """The evolver's ``evolve`` job (§3.4): the target probed, grown where it does not
+        build and planned with the growth as scaffold; then shown and built as a plan is."""
+        if self._grid is None:
+            self._set(message="load a structure first")
+            return
+        t_snap_n = float(self._t_snap.value)
+        request = EvolveRequest(
+            target=self._grid, name=self.state.structure, strategy="search", t_snap_n=t_snap_n
+        )
+        self._progress.animated = True
+
+        def on_progress(p: Progress) -> None:
+            _set_value(self._progress, round(100.0 * p.fraction_done, 1))
+            self._set(plan_fraction=p.fraction_done, message=f"evolve {p.stage}: {p.message}")
+
+        try:
+            reply: EvolveReply = self.client.run_job(
+                EVOLVE, request, timeout_s=self.plan_timeout_s, on_progress=on_progress
+            )
+            rules = ", ".join(reply.violations) or "none"
+            self._show_plan(
+                reply.structure,
+                t_snap_n,
+                reply.buildable,
+                f"evolve: {reply.outcome} (rules: {rules}), {reply.voxels_raw} -> "
+                f"{reply.voxels_used} voxels, coverage of the original {reply.coverage:.0%}",
+                on_progress,
+            )
+        finally:
+            self._progress.animated = False
+
+    def _show_plan(
+        self,
+        structure: Structure,
+        t_snap_n: float,
+        buildable: bool,
+        summary: str,
+        on_progress: Any,
+    ) -> None:
+        """A planned structure's verdict colours and the twin's build of it as the timeline
+        (blocks one per step when no twin is up)."""
+        blocks = structure_blocks(structure)
+        verdict = self._verdict_of(structure, t_snap_n)
+        try:
+            build: BuildReply | None = self.client.run_job(
+                BUILD,
+                BuildRequest(name=self.state.structure, blocks=list(structure.blocks)),
+                timeout_s=self.plan_timeout_s,
+                on_progress=on_progress,
+            )
+        except ServiceUnavailable:
+            build = None
         _set_value(self._progress, 100.0)
         self._events = list(build.events) if build is not None else []
         self._mirrored_upto = 0
         self._n_planned = blocks.n_blocks
-        self._planned = reply.structure
+        self._planned = structure
         self._clear_village()
         if build is not None:  # the climb plates the robots lay join the drawing
             placed = [e.cells for e in self._events]
@@ -581,16 +641,12 @@ class Studio:
             failing=len(verdict.failing),
             t_snap_n=t_snap_n,
             plan_fraction=1.0,
-            buildable=reply.buildable,
+            buildable=buildable,
             timeline="robots" if build is not None else "blocks",
             step=0,
             n_steps=n_steps,
             placed=0,
-            message=(
-                f"plan: {reply.blocks} blocks, coverage {reply.coverage:.0%}, "
-                f"{'buildable' if reply.buildable else f'NOT buildable ({reply.cause})'}; "
-                f"{robots}; press Play"
-            ),
+            message=f"{summary}; {robots}; press Play",
         )
         self._show_robots(0)
 

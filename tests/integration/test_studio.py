@@ -327,6 +327,38 @@ def test_studio_hardware_toggle_and_village(site: Site, chromium: str, tmp_path:
     assert len(np.unique(_pixels(layout), axis=0)) > 50
 
 
+def test_studio_evolves_a_target_that_does_not_build(
+    site: Site, chromium: str, tmp_path: Path
+) -> None:
+    """A one-course cantilever deck (§3.4, Figure 3.16) picked, loaded and evolved on the page:
+    grown, planned with its growth and built by the twin."""
+    with connect(site=SITE, endpoint=site.endpoint, timeout_s=60) as client:
+        studio = Studio(client, structure=STRUCTURE, plan_timeout_s=PLAN_TIMEOUT_S)
+        try:
+            with Browser(chromium, tmp_path / "profile") as page:
+                page.navigate(studio.url)
+                page.wait_for(
+                    "[...document.querySelectorAll('button')]"
+                    ".some(b => b.textContent.trim() === 'Evolve target')",
+                    PAGE_TIMEOUT_S,
+                )
+                studio.pick("gen-cantilever-3")
+                page.click_button("Load")
+                state = _wait(studio, lambda s: s.stage == "loaded", ACTION_TIMEOUT_S)
+                assert state.structure == "gen-cantilever-3"
+                raw = state.n_cells
+                page.click_button("Evolve target")
+                state = _wait(studio, lambda s: s.stage == "planned", PLAN_TIMEOUT_S)
+                assert state.message.startswith("evolve: grown"), state.message
+                assert state.buildable and state.failing == 0 and state.n_cells > raw
+                assert state.timeline == "robots" and state.n_steps > 0
+                _shot(page, tmp_path / "evolved.png")
+                requests = list(page.requests)
+        finally:
+            studio.stop()
+    assert non_local_requests(requests) == []
+
+
 def test_cli_studio_starts_a_site_serves_and_stops_it(tmp_path: Path) -> None:
     """`latticetwin studio` with no site up: starts one, serves the page, stops both."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
