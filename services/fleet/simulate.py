@@ -70,7 +70,14 @@ OnPlaced = Callable[[str, int, int], None]
 Cell = tuple[int, int, int]
 Column = tuple[int, int]
 
-StanceJudge = Callable[[Sequence[tuple[str, tuple[Cell, ...]]], Sequence[StanceState]], int | None]
+StanceJudge = Callable[
+    [
+        Sequence[tuple[str, tuple[Cell, ...]]],
+        Sequence[StanceState],
+        Sequence[Sequence[StanceState]],
+    ],
+    int | None,
+]
 """Given a structure's blocks as they stand (id, cells) and stances of a robot on it, the index
 of the first stance the structure does not carry, or None (the stability service's load map
 with an exact solve where the map does not decide, in the service)."""
@@ -104,6 +111,12 @@ def pad_stance(stripe: Stripe, h_half_voxels: int = 0) -> StanceState:
         for fi, fj, yaw in (back, front)
     ]
     return StanceState(feet=feet, heading_quarter_turns=heading, moving=0)
+
+
+def _on_structure(s: StanceState) -> bool:
+    """Whether a stance has a foot above the ground (on the structure or a climb plate; the
+    judge loads only the cells the structure holds)."""
+    return any(f.h_half_voxels > 0 for f in s.feet)
 
 
 def stance_columns(s: StanceState) -> set[Column]:
@@ -228,6 +241,9 @@ class _Copy:
     """For each unit, the earlier units (certified order) it touches (``touching_earlier``)."""
     done: set[int] = field(default_factory=set)
     """Units planned (placed or reported)."""
+    standing: list[tuple[float, float, str, StanceState]] = field(default_factory=list)
+    """Stances its robots hold on it (start, end, robot, stance) that a later cycle may
+    overlap: the combined loads of the stance checks."""
 
     def ready(self, u: int) -> bool:
         return self.deps[u] <= self.done
@@ -419,13 +435,21 @@ class _Sim:
         )
         block_idx = None if idx is None else copy.source[idx]
         barred: list[StanceState] = []
+        earliest = max(rob.clock_s, copy.release_s)
+        if self.sequential:
+            earliest = max(earliest, copy.busy_until_s)
         for attempt in range(STANCE_RETRIES + 1):
             reply = self.planner(self._request(rob, block, support, home, barred))
             self.cycles += 1
             if reply.status != "planned":
                 out.failed.append((block_idx, rob.name, reply.reason))
                 return False
-            bad = self._unstable_stance(copy, reply, None if support else (block_idx, block))
+            start, deferred, waits, res = self._schedule(rob, reply, earliest)
+            if rob.drop_s is not None and start >= rob.drop_s:
+                return None
+            bad = self._unstable_stance(
+                copy, rob, reply, start, None if support else (block_idx, block)
+            )
             if bad is None:
                 break
             self.stance_rejections += 1
@@ -436,12 +460,6 @@ class _Sim:
                      "structure does not carry it (stability service)")
                 )  # fmt: skip
                 return False
-        earliest = max(rob.clock_s, copy.release_s)
-        if self.sequential:
-            earliest = max(earliest, copy.busy_until_s)
-        start, deferred, waits, res = self._schedule(rob, reply, earliest)
-        if rob.drop_s is not None and start >= rob.drop_s:
-            return None
         first = reply.steps[0] if reply.steps else None
         pickup_s = first.duration_s if first and first.kind == "pickup" else 0.0
         self._commit(rob, res, deferred, waits, pickup_s)
@@ -451,6 +469,8 @@ class _Sim:
             cells = landed if st.kind in ("place", "support") else ()
             self.events.append(FleetEvent(t, st.duration_s, rob.name, rob.copy_id, st.kind,
                                           st.action, st.stance, block_idx, cells))  # fmt: skip
+            if self.judge is not None and _on_structure(st.stance):
+                copy.standing.append((t, t + st.duration_s, rob.name, st.stance))
             t += st.duration_s
         rob.clock_s = t
         copy.busy_until_s = max(copy.busy_until_s, t)
@@ -470,36 +490,73 @@ class _Sim:
                 self.on_placed(rob.copy_id, out.placed, out.placements_planned)
         return True
 
+    def _others_standing(
+        self, copy: _Copy, rob: FleetRobot, t0: float, t1: float
+    ) -> list[StanceState]:
+        """Stances other robots hold on the copy at some time in [t0, t1)."""
+        return [s for a, b, name, s in copy.standing if name != rob.name and a < t1 and t0 < b]
+
+    def _prune_standing(self, copy: _Copy) -> None:
+        """Forget stances that ended before every working robot's clock: no cycle still to
+        be scheduled on the copy can overlap them (each starts at its robot's clock or later)."""
+        clocks = [r.clock_s for r in self.robots if r.copy_id == copy.placed.copy_id and r.alive]
+        if clocks:
+            now = min(clocks)
+            copy.standing = [x for x in copy.standing if x[1] > now]
+
     def _unstable_stance(
-        self, copy: _Copy, reply: CycleReply, block: tuple[int | None, BlockPlacement] | None
+        self,
+        copy: _Copy,
+        rob: FleetRobot,
+        reply: CycleReply,
+        start_s: float,
+        block: tuple[int | None, BlockPlacement] | None,
     ) -> StanceState | None:
-        """The first stance of the cycle that stands on the structure where it does not carry
-        the robot: the stances before the gesture on the structure as built, those after it
-        with the block placed too. None without a judge or when all stand."""
+        """The first stance of the cycle (scheduled at ``start_s``) that stands on the
+        structure where it does not carry the robot together with every other robot standing
+        on it meanwhile: the stances before the gesture on the structure as built, those after
+        it with the block placed too. None without a judge or when all stand."""
         if self.judge is None:
             return None
+        self._prune_standing(copy)
         before: list[StanceState] = []
         after: list[StanceState] = []
-        seen: set[str] = set()
+        others_before: list[list[StanceState]] = []
+        others_after: list[list[StanceState]] = []
+        seen: dict[str, int] = {}
         placed = False
+        t = start_s
         for st in reply.steps:
+            t0, t = t, t + st.duration_s
             if st.kind in ("place", "support"):
                 placed = True
-            key = st.stance.model_dump_json()
-            on_structure = any(f.h_half_voxels > 0 for f in st.stance.feet)
-            if key in seen or not on_structure:
+            if not _on_structure(st.stance):
                 continue
-            seen.add(key)
-            (after if placed else before).append(st.stance)
+            stances, others = (after, others_after) if placed else (before, others_before)
+            key = f"{placed}:{st.stance.model_dump_json()}"
+            meanwhile = self._others_standing(copy, rob, t0, t)
+            if key in seen:  # one check per stance, with everyone who stands meanwhile
+                known = others[seen[key]]
+                known += [s for s in meanwhile if s not in known]
+                continue
+            seen[key] = len(stances)
+            stances.append(st.stance)
+            others.append(meanwhile)
         landed = tuple((int(i), int(j), int(k)) for i, j, k in reply.landed_cells.tolist())
-        states: list[tuple[list[tuple[str, tuple[Cell, ...]]], list[StanceState]]] = [
-            (list(copy.built), before)
-        ]
+        states: list[
+            tuple[list[tuple[str, tuple[Cell, ...]]], list[StanceState], list[list[StanceState]]]
+        ] = [(list(copy.built), before, others_before)]
         if block is not None:
-            states.append(([*copy.built, (f"{len(copy.built)}:{block[1].block}", landed)], after))
-        for blocks, stances in states:
+            states.append(
+                (
+                    [*copy.built, (f"{len(copy.built)}:{block[1].block}", landed)],
+                    after,
+                    others_after,
+                )
+            )
+        for blocks, stances, others in states:
             if stances and blocks:
-                bad = self.judge(blocks, stances)
+                bad = self.judge(blocks, stances, others)
                 if bad is not None:
                     return stances[bad]
         return None

@@ -6,7 +6,9 @@ on a climb plate puts its share on the ground). The stability service's load map
 walkable top cell's largest admissible point load P_k, and by its convexity rule a load F with
 sum F_k / P_k <= 1 is admissible (``services/stability/loadmap.py``): the stance stands. Where
 the rule does not decide (the sum above 1), the exact force balance with those loads answers.
-One load map per state of the structure, kept while the state lasts.
+One load map per state of the structure, kept while the state lasts. Every other robot standing
+on the structure while the stance is held adds its own feet's loads to the same check (the
+convexity rule holds for any set of loads, and the exact solve takes them all).
 
 Pure module: the service passes the two queries in (``stability_service_judge``).
 """
@@ -58,12 +60,16 @@ def foot_loads(stance: StanceState, built: set[Cell]) -> list[tuple[Cell, float]
 
 def stability_judge(load_map: LoadMapFn, stands: StandsFn) -> tuple[StanceJudge, dict[str, int]]:
     """A ``StanceJudge`` over the two queries, and its counters (``by_map``: decided by the
-    load map; ``exact``: exact solves; ``rejected``: stances that do not stand)."""
+    load map; ``exact``: exact solves; ``rejected``: stances that do not stand). The judge
+    takes the state's blocks, the stances to check and, per stance, the other robots'
+    stances held on the structure at the same time."""
     counts = {"by_map": 0, "exact": 0, "rejected": 0}
     cache: dict[tuple[int, tuple[Cell, ...]], dict[Cell, float]] = {}
 
     def judge(
-        blocks: Sequence[tuple[str, tuple[Cell, ...]]], stances: Sequence[StanceState]
+        blocks: Sequence[tuple[str, tuple[Cell, ...]]],
+        stances: Sequence[StanceState],
+        others: Sequence[Sequence[StanceState]] = (),
     ) -> int | None:
         key = (len(blocks), blocks[-1][1])
         if key not in cache:
@@ -79,6 +85,8 @@ def stability_judge(load_map: LoadMapFn, stands: StandsFn) -> tuple[StanceJudge,
             loads = foot_loads(stance, built)
             if not loads:
                 continue
+            for other in others[n] if n < len(others) else ():
+                loads += foot_loads(other, built)
             if (
                 all(c in limit for c, _ in loads)
                 and sum(f / max(limit[c], 1e-9) for c, f in loads) <= 1.0

@@ -156,3 +156,25 @@ def test_a_shared_feed_never_serves_more_robots_than_its_capacity(
     assert most_at_once(pickups(own)) == 2
     assert (result.feed_waits > 0) == (capacity == 1)
     assert result.sim_time_s >= own.sim_time_s
+
+
+def test_stance_checks_see_the_other_robots_standing_meanwhile(client: Client) -> None:
+    """The judge gets, with each stance, the stances other robots hold at the same time: none
+    for a lone robot, some when two robots climb the bench's two legs at once."""
+    seen: dict[int, list[int]] = {}
+
+    def recorder(robots: int):  # type: ignore[no-untyped-def]
+        def judge(blocks: object, stances: list[object], others: list[list[object]]) -> None:
+            assert len(others) == len(stances)
+            seen.setdefault(robots, []).extend(len(o) for o in others)
+
+        return judge
+
+    for robots in (1, 2):
+        entry = SceneStructure(id="lg", name="legs", blocks=LEGS, robots=robots)
+        scene = VillageScene(name="legs", structures=[entry])
+        result = run(client, scene, judge=recorder(robots))
+        if robots == 2:  # (one robot on one stripe does not reach the far leg's top)
+            assert result.structures[0].placed == len(LEGS)
+    assert seen[1] and max(seen[1]) == 0
+    assert seen[2] and max(seen[2]) > 0
