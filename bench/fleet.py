@@ -32,9 +32,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench.planner import cells_of, judge, oracle
+from deploy.plots import throughput_plot
 from proto.fleet import Pose, SceneStructure, VillageScene
 from proto.messages import BlockPlacement
 from proto.stability import SolveSettings
+from services.fleet import cost
 from services.fleet.scene import Layout, block_cells, merge_scene
 from services.fleet.simulate import FleetResult, StanceJudge, simulate
 from services.fleet.stances import stability_service_judge
@@ -107,7 +109,8 @@ def hms(s: float) -> str:
     return f"{h} h {m:02d} min" if h else f"{m} min {sec:02d} s"
 
 
-def row(label: str, layout: Layout, robots: int, judge: StanceJudge | None) -> None:
+def row(label: str, layout: Layout, robots: int, judge: StanceJudge | None) -> tuple[int, int]:
+    """One row of the table; returns (moves, cells) of its parallel build."""
     cells = sum(len(s.cells) for s in layout.structures)
     t0 = time.perf_counter()
     ideal = run(layout, False, True, judge)
@@ -129,6 +132,32 @@ def row(label: str, layout: Layout, robots: int, judge: StanceJudge | None) -> N
     failed = [f for s in parallel.structures for f in s.failed]
     if failed:
         print(f"{'':<28} {len(failed)} unplaced, e.g. block {failed[0][0]}: {failed[0][2]}")
+    return moves, cells
+
+
+def cost_model(moves: int, cells: int, out: Path) -> None:
+    """Eqs. 6.1-6.6 with our moves per cell beside the thesis's, and Figure 6.10 redrawn."""
+    mu = moves / cells
+    mine = cost.ours(mu)
+    v2 = cost.MILABOT_V2
+    print(
+        f"\n== throughput and cost (eqs. 6.1-6.6): our moves per cell {mu:.2f} over {cells} "
+        f"cells [thesis {cost.MOVES_PER_CELL_V2}], at {cost.MOVE_S_V2} s a move"
+    )
+    print(
+        f"  Q_v2 ours {mine.rate_mm3_per_min:.3g} mm^3/min [thesis {v2.rate_mm3_per_min:.3g}]; "
+        f"Q_v1 {cost.MILABOT_V1.rate_mm3_per_min:.3g}"
+    )
+    for system in cost.SYSTEMS:
+        n_t, r_t = cost.cost_ratio(system, v2.rate_mm3_per_min, cost.UNIT_COST_V2_USD)
+        n_o, r_o = cost.cost_ratio(system, mine.rate_mm3_per_min, cost.UNIT_COST_V2_USD)
+        print(
+            f"  {system.name:<14} {system.rate_mm3_per_min:.3g} mm^3/min, "
+            f"{system.price_usd:,.0f} USD: ours N = {n_o} at {r_o:.1f}x less "
+            f"[thesis N = {n_t} at {r_t:.0f}x less]"
+        )
+    picture = throughput_plot(out / "fleet-throughput.png", mine)
+    print(f"  wrote {picture}")
 
 
 def header() -> None:
@@ -185,8 +214,10 @@ def main() -> int:
         "--check-stances", action="store_true",
         help="check every stance with the stability handlers, as the fleet service does",
     )  # fmt: skip
+    ap.add_argument("--out", type=Path, default=Path("out/fleet"), help="figure folder")
     args = ap.parse_args()
     judge = stability_in_process() if args.check_stances else None
+    totals = [0, 0]
     cache: dict[str, list[BlockPlacement]] = {}
 
     def blocks(name: str) -> list[BlockPlacement]:
@@ -202,7 +233,11 @@ def main() -> int:
     print("== fleet builds (Fig. 6.8's three modes; simulated time, 9.0 s per move)")
     header()
     for name, robots in parse(args.rows):
-        row(f"{name} ({robots})", scene_of([(name, blocks(name), robots)], 1), robots, judge)
+        moves, cells = row(
+            f"{name} ({robots})", scene_of([(name, blocks(name), robots)], 1), robots, judge
+        )
+        totals[0] += moves
+        totals[1] += cells
     if args.village:
         entries = [(n, blocks(n), r) for n, r in parse(args.village)]
         layout = scene_of(entries, args.copies)
@@ -215,6 +250,8 @@ def main() -> int:
             f"alone {hms(max(alone))}; per structure: "
             + ", ".join(f"{s.copy_id} {hms(s.finish_s)}" for s in village.structures)
         )
+    if totals[1]:
+        cost_model(totals[0], totals[1], args.out)
     if args.cube_village:
         cube_village(args.cube_village)
     return 0

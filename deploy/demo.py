@@ -62,6 +62,7 @@ from deploy.cli_stability import analyse_structure, fe_cells, unstable_voxels, v
 from deploy.cli_twin import save_build_picture, save_path_picture
 from deploy.cli_voxel import voxelise_summary, write_voxel_outputs
 from deploy.pictures import clad_colours, contact_sheet
+from deploy.plots import throughput_plot
 from deploy.site import Site, free_loopback_port
 from proto import codec, keys
 from proto.bridge import (
@@ -108,6 +109,7 @@ from proto.twin import (
 from proto.voxeliser import STRUCTURES, VOXELISE, VoxeliseReply, VoxeliseRequest
 from services.bridge.emulator import Emulator
 from services.bridge.macros import MacroTable
+from services.fleet import cost
 from services.stability.examples import STAIR_BLOCK, STAIR_STEPS, staircase, staircase_robot
 
 DEFAULT_STRUCTURE: Final[str] = "simple-bench"
@@ -531,9 +533,24 @@ def fleet_stage(client: Client, out: Path) -> dict[str, Any]:
         PLAN_JOB_TIMEOUT_S,
     )  # fmt: skip
     picture = save_build_picture(parallel, out / "fleet-village.png")
+    cells = len(voxels.grid.cells) * FLEET_COPIES
+    mine = cost.ours(parallel.moves / cells)
+    throughput = throughput_plot(out / "fleet-throughput.png", mine)
     return {
         "fleet": {
             "structure": PLAN_STRUCTURES[0],
+            "moves_per_cell": parallel.moves / cells,
+            "rate_mm3_per_min": mine.rate_mm3_per_min,
+            "rate_thesis_mm3_per_min": cost.MILABOT_V2.rate_mm3_per_min,
+            "matches": [
+                [
+                    s.name,
+                    *cost.cost_ratio(s, mine.rate_mm3_per_min, cost.UNIT_COST_V2_USD),
+                    *cost.cost_ratio(s, cost.MILABOT_V2.rate_mm3_per_min, cost.UNIT_COST_V2_USD),
+                ]
+                for s in cost.SYSTEMS
+            ],
+            "throughput_picture": throughput.name,
             "copies": [
                 {
                     "copy": s.copy_id,
@@ -1172,6 +1189,7 @@ def _write_report(path: Path, summary: dict[str, Any]) -> None:
         f"structure {f['sequential_min']:.0f} min; {f['cycles']} cycles planned in "
         f"{f['wall_s']:.1f} s.</p>{fleet_table}"
         "<img src='fleet-village.png' width='960'>"
+        f"{_cost_html(f)}"
         "<h2>The hardware link (§5.3.2, §5.3.3): the cantilever through the bridge</h2>"
         f"<p>{_bridge_text(summary['bridge'])}</p>"
         "<h2>Skins (§5.2.3, Figure 5.10): the tiny house clad</h2>"
@@ -1220,6 +1238,23 @@ def _studio_html(st: dict[str, Any]) -> str:
         "failing block), supports, plan, the twin's build played with its robots, and a "
         f"village of two copies, one turned, built by the fleet. The page made "
         f"{st['requests']} requests, {where}.</p>{figures}"
+    )
+
+
+def _cost_html(f: dict[str, Any]) -> str:
+    rows = _table(
+        ["system", "ours: MILAbots to match", "ours: times cheaper", "thesis: MILAbots",
+         "thesis: times cheaper"],
+        [[name, n, f"{r:.1f}", n_t, f"{r_t:.0f}"] for name, n, r, n_t, r_t in f["matches"]],
+    )  # fmt: skip
+    return (
+        "<h3>Throughput and cost (§6.5, eqs. 6.1-6.6, Figure 6.10)</h3>"
+        f"<p>This village's own moves per cell placed: {f['moves_per_cell']:.2f}, against the "
+        f"thesis's 0.525 (worse: our twin charges 9 s for every walking move, pickups and "
+        f"returns included), so eq. 6.1 gives {f['rate_mm3_per_min']:.3g} mm³/min against "
+        f"the thesis's {f['rate_thesis_mm3_per_min']:.3g}, and eq. 6.6 needs more units to "
+        f"match each system, still at a fraction of its price.</p>{rows}"
+        f"<img src='{html.escape(f['throughput_picture'])}' width='800'>"
     )
 
 
