@@ -529,63 +529,53 @@ class Studio:
         """The planner's ``plan`` job (search), its progress on the bar; the plan's final
         structure analysed for its colours; then the twin's ``build`` job on the plan's blocks
         for the robots' timeline (blocks one per step when no twin is up)."""
-        if self._grid is None:
-            self._set(message="load a structure first")
-            return
-        t_snap_n = float(self._t_snap.value)
-        request = PlanRequest(
-            target=self._grid, name=self.state.structure, strategy="search", t_snap_n=t_snap_n
-        )
-        self._progress.animated = True
 
-        def on_progress(p: Progress) -> None:
-            _set_value(self._progress, round(100.0 * p.fraction_done, 1))
-            self._set(plan_fraction=p.fraction_done, message=f"{p.stage}: {p.message}")
+        def summary(reply: PlanReply) -> str:
+            verdict = "buildable" if reply.buildable else f"NOT buildable ({reply.cause})"
+            return f"plan: {reply.blocks} blocks, coverage {reply.coverage:.0%}, {verdict}"
 
-        try:
-            reply: PlanReply = self.client.run_job(
-                PLAN, request, timeout_s=self.plan_timeout_s, on_progress=on_progress
-            )
-            verdict = f"{'buildable' if reply.buildable else f'NOT buildable ({reply.cause})'}"
-            self._show_plan(
-                reply.structure,
-                t_snap_n,
-                reply.buildable,
-                f"plan: {reply.blocks} blocks, coverage {reply.coverage:.0%}, {verdict}",
-                on_progress,
-            )
-        finally:
-            self._progress.animated = False
+        self._planning_job("plan", summary)
 
     def evolve(self) -> None:
         """The evolver's ``evolve`` job (§3.4): the target probed, grown where it does not
         build and planned with the growth as scaffold; then shown and built as a plan is."""
+
+        def summary(reply: EvolveReply) -> str:
+            rules = ", ".join(reply.violations) or "none"
+            return (
+                f"evolve: {reply.outcome} (rules: {rules}), {reply.voxels_raw} -> "
+                f"{reply.voxels_used} voxels, coverage of the original {reply.coverage:.0%}"
+            )
+
+        self._planning_job("evolve", summary)
+
+    def _planning_job(self, kind: Literal["plan", "evolve"], summary: Any) -> None:
+        """Run the planner's plan or the evolver's evolve job (search) on the loaded target,
+        its progress on the bar, and show its structure as a plan (``_show_plan``)."""
         if self._grid is None:
             self._set(message="load a structure first")
             return
         t_snap_n = float(self._t_snap.value)
-        request = EvolveRequest(
-            target=self._grid, name=self.state.structure, strategy="search", t_snap_n=t_snap_n
-        )
+        fields = {"target": self._grid, "name": self.state.structure, "strategy": "search"}
         self._progress.animated = True
 
         def on_progress(p: Progress) -> None:
             _set_value(self._progress, round(100.0 * p.fraction_done, 1))
-            self._set(plan_fraction=p.fraction_done, message=f"evolve {p.stage}: {p.message}")
+            self._set(plan_fraction=p.fraction_done, message=f"{kind} {p.stage}: {p.message}")
 
         try:
-            reply: EvolveReply = self.client.run_job(
-                EVOLVE, request, timeout_s=self.plan_timeout_s, on_progress=on_progress
-            )
-            rules = ", ".join(reply.violations) or "none"
-            self._show_plan(
-                reply.structure,
-                t_snap_n,
-                reply.buildable,
-                f"evolve: {reply.outcome} (rules: {rules}), {reply.voxels_raw} -> "
-                f"{reply.voxels_used} voxels, coverage of the original {reply.coverage:.0%}",
-                on_progress,
-            )
+            reply: PlanReply | EvolveReply
+            if kind == "plan":
+                reply = self.client.run_job(
+                    PLAN, PlanRequest(**fields, t_snap_n=t_snap_n), self.plan_timeout_s,
+                    on_progress,
+                )  # fmt: skip
+            else:
+                reply = self.client.run_job(
+                    EVOLVE, EvolveRequest(**fields, t_snap_n=t_snap_n), self.plan_timeout_s,
+                    on_progress,
+                )  # fmt: skip
+            self._show_plan(reply.structure, t_snap_n, reply.buildable, summary(reply), on_progress)
         finally:
             self._progress.animated = False
 
