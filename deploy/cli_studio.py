@@ -29,8 +29,8 @@ from proto.client import Client, connect
 STUDIO_SERVICES: Final[tuple[str, ...]] = (
     "voxeliser", "stability", "planner", "evolver", "twin", "fleet", "bridge",
 )  # fmt: skip
-"""The services the studio's page calls today (load, analyse, supports, plan, the robots'
-build)."""
+"""The services the studio's page calls: load, analyse, supports, plan and evolve, the robots'
+build, the village's fleet and the hardware link."""
 
 LOOPBACK_HOSTS: Final[frozenset[str]] = frozenset({"127.0.0.1", "localhost", "::1"})
 
@@ -119,7 +119,8 @@ def add_commands(subs: Any) -> None:
     p = add_command(
         subs,
         "studio",
-        "serve the studio page (load, analyse, plan, play a build) on 127.0.0.1",
+        "serve the studio page on 127.0.0.1 (load, analyse, plan or evolve, play, village, "
+        "hardware link)",
         "latticetwin studio --port 8080",
         cmd_studio,
     )
