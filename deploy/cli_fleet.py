@@ -75,14 +75,14 @@ def cmd_scene(args: argparse.Namespace) -> None:
     emit(args, json.loads(reply.model_dump_json()), human)
 
 
-def _drops(values: list[str]) -> dict[str, float]:
+def _drops(values: list[str], flag: str = "--drop") -> dict[str, float]:
     out: dict[str, float] = {}
     for v in values:
         name, _, seconds = v.partition("=")
         try:
             out[name] = float(seconds)
         except ValueError as exc:
-            raise CliError(f"--drop wants ROBOT=SECONDS, not {v!r}") from exc
+            raise CliError(f"{flag} wants ROBOT=SECONDS, not {v!r}") from exc
     return out
 
 
@@ -92,7 +92,10 @@ def cmd_build(args: argparse.Namespace) -> None:
     with site_client(args) as client:
         scene = read_scene(args.file) if args.file is not None else planned_scene(client, args)
         request = FleetBuildRequest(
-            scene=scene, real_mode=args.real_mode or None, drop_out_s=_drops(args.drop)
+            scene=scene,
+            real_mode=args.real_mode or None,
+            drop_out_s=_drops(args.drop),
+            stall_s=_drops(args.stall, "--stall"),
         )
         reply = run_job_with_bar(client, BUILD, request, f"fleet {scene.name}", args)
     human = (
@@ -142,5 +145,9 @@ def add_commands(subs: Any) -> None:
     q.add_argument("--copies", type=int, default=1, help="copies in a row (--structure)")
     q.add_argument("--real-mode", action="store_true", help="step back onto each placed block")
     q.add_argument("--drop", action="append", default=[], help="ROBOT=SECONDS: a drop-out")
+    q.add_argument(
+        "--stall", action="append", default=[],
+        help="ROBOT=SECONDS: a stall (stops dead mid-cycle; found by its missing heartbeat)",
+    )  # fmt: skip
     q.add_argument("--job-timeout", type=float, default=3600.0, help="how long to wait, s")
     q.add_argument("--out", type=Path, default=None, help="write a picture of the build")

@@ -159,6 +159,10 @@ class FleetBuildRequest(SceneRequest):
     t_snap_n: float = Field(default=SNAP_FIT_FRESH_N, gt=0.0)
     """T_snap^max of the stance checks (eq. 3.6)."""
     drop_out_s: dict[str, float] = Field(default_factory=dict)
+    stall_s: dict[str, float] = Field(default_factory=dict)
+    """Robot name -> the simulated second it stalls: it stops dead mid-cycle, its body left
+    where it stood (an obstacle, a load on the structure), its work re-auctioned when its
+    heartbeat has been missing long enough (``services.fleet.simulate``)."""
     play: bool = True
 
 

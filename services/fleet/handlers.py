@@ -132,9 +132,10 @@ def handle_build(
     """Lay the scene out and simulate its build, each cycle planned by ``planner`` and, when
     the request asks, each stance checked by ``judge``."""
     layout = layout_of(request)
-    for name in request.drop_out_s:
-        if name not in layout.robots:
-            raise SceneError(f"no robot {name!r} in the scene", "drop_out_s")
+    for field, names in (("drop_out_s", request.drop_out_s), ("stall_s", request.stall_s)):
+        for name in names:
+            if name not in layout.robots:
+                raise SceneError(f"no robot {name!r} in the scene", field)
     total = max(1, layout.n_placements)
     done = [0]
 
@@ -150,6 +151,7 @@ def handle_build(
         layout,
         planner,
         drop_s=request.drop_out_s,
+        stall_s=request.stall_s,
         real_mode=request.real_mode,
         on_placed=placed,
         sequential=request.sequential,

@@ -31,9 +31,16 @@ Nearness is by plan column: the cells a cycle's stances stand on and its block l
 grown by ``NEAR_CELLS``. So no two robots stand in one column at one time, and every cycle
 meets the world it was planned against.
 
-**Drop-outs.** A robot given a drop-out time stops before its first cycle that would start
-after it; its remaining blocks go to the nearest robot of its structure still working
-(§7.2-7.3's dynamic reassignment), and its body stays where it stood, on its pad.
+**Drop-outs and stalls** (§7.2-7.3's dynamic reassignment). A robot given a drop-out time
+stops before its first cycle that would start after it, at home on its pad. A robot given a
+stall time stops dead at that time, in the middle of whatever cycle it is in: the moves it
+finished stand (its block too, if it was placed), the rest does not happen, and its body stays
+in the stance it last reached, an obstacle to the others and, where that stance is on the
+structure, a load on every later stance check. The coordinator learns of a stall when the
+robot's heartbeat has been missing ``HEARTBEAT_TIMEOUT_S``; only then is its work, the block
+it was carrying included, re-auctioned. Either way the remaining blocks go, by auction, to the
+robots of the structure still working: each block to the lowest bid, a robot's bid being its
+distance to the block (the nearest stock stripe) plus the time until it is free.
 
 A block whose cycle the twin cannot plan is reported with the twin's reason and the build goes
 on. Pure module: no zenoh; the planner is a function.
@@ -41,11 +48,12 @@ on. Pure module: no zenoh; the planner is a function.
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Final
+from typing import Final, Literal
 
 import numpy as np
 
@@ -53,7 +61,7 @@ from proto.catalog import member_placements
 from proto.fleet import robot_id
 from proto.lattice import HALF_VOXELS_PER_VOXEL
 from proto.messages import BlockPlacement
-from proto.twin import CycleReply, CycleRequest, FootState, StanceState
+from proto.twin import CycleReply, CycleRequest, CycleStep, FootState, StanceState
 from services.fleet.partition import PAD_CELLS, Stripe, gated_waves, partition, stock_stripes
 from services.fleet.scene import Layout, PlacedStructure, block_cells
 
@@ -63,6 +71,15 @@ CyclePlanner = Callable[[CycleRequest], CycleReply]
 STANCE_RETRIES: Final[int] = 2
 """Cycles planned again, each with the rejected stance's stripes barred, before the block is
 reported (§7.2-7.3: every stance checked against the structure it stands on)."""
+
+HEARTBEAT_S: Final[float] = 10.0
+"""How often a robot reports to the coordinator (a heartbeat)."""
+HEARTBEAT_MISSED: Final[int] = 3
+"""Heartbeats missed in a row before the coordinator declares a robot stalled."""
+HEARTBEAT_TIMEOUT_S: Final[float] = HEARTBEAT_S * HEARTBEAT_MISSED
+"""From a stall to its detection: the robot's work is re-auctioned only then."""
+BID_S_PER_CELL: Final[float] = 9.0
+"""A bid's price of one cell of distance to the block, seconds (a move is 9 s, §6.5.1)."""
 
 OnPlaced = Callable[[str, int, int], None]
 """Called after each structure placement: (copy id, placed so far, placements planned)."""
@@ -140,13 +157,22 @@ class FleetRobot:
     """The pad's top, voxels: 0 on the ground, one more per climb plate."""
     clock_s: float = 0.0
     drop_s: float | None = None
+    stall_s: float | None = None
+    """When it stalls (stops dead mid-cycle); None: it does not."""
     alive: bool = True
+    body: StanceState | None = None
+    """Where a stalled robot's body stands (None: at home on its pad)."""
     feed: tuple[str, int] | None = None
     """The shared feed point it picks up from (copy id, feed index); None: its own."""
 
     @property
     def home(self) -> StanceState:
         return pad_stance(self.stripe, HALF_VOXELS_PER_VOXEL * self.pad_top)
+
+    @property
+    def obstacle(self) -> StanceState:
+        """Where the others must plan around it: its stalled body, else its home."""
+        return self.body if self.body is not None else self.home
 
 
 @dataclass(frozen=True)
@@ -241,6 +267,8 @@ class _Copy:
     """For each unit, the earlier units (certified order) it touches (``touching_earlier``)."""
     done: set[int] = field(default_factory=set)
     """Units planned (placed or reported)."""
+    not_before: dict[int, float] = field(default_factory=dict)
+    """Units re-auctioned from a stalled robot: none starts before the stall was detected."""
     standing: list[tuple[float, float, str, StanceState]] = field(default_factory=list)
     """Stances its robots hold on it (start, end, robot, stance) that a later cycle may
     overlap: the combined loads of the stance checks."""
@@ -280,7 +308,10 @@ class _Sim:
         on_placed: OnPlaced | None = None,
         sequential: bool = False,
         judge: StanceJudge | None = None,
+        stall_s: Mapping[str, float] | None = None,
     ) -> None:
+        stall_s = stall_s or {}
+        self.stalls = 0
         self.planner = planner
         self.judge = judge
         self.stance_rejections = 0
@@ -324,7 +355,16 @@ class _Sim:
                 name = robot_id(s.copy_id, r)
                 feed = (s.copy_id, feed_of[r]) if r in feed_of else None
                 self.robots.append(
-                    FleetRobot(name, s.copy_id, r, stripe, rm, drop_s=drop_s.get(name), feed=feed)
+                    FleetRobot(
+                        name,
+                        s.copy_id,
+                        r,
+                        stripe,
+                        rm,
+                        drop_s=drop_s.get(name),
+                        stall_s=stall_s.get(name),
+                        feed=feed,
+                    )
                 )
 
         for a in self.copies.values():
@@ -344,7 +384,7 @@ class _Sim:
         for other in copy.neighbours:
             near += [c for c in self.copies[other].cells if i0 <= c[0] <= i1 and j0 <= c[1] <= j1]
         others = [
-            o.home for o in self.robots
+            o.obstacle for o in self.robots
             if o is not rob and i0 <= o.stripe.pad_i <= i1 and j0 <= o.stripe.pad_j <= j1
         ]  # fmt: skip
         return CycleRequest(
@@ -422,9 +462,13 @@ class _Sim:
         for c in res.columns:
             self.by_column.setdefault(c, []).append(len(self.reservations) - 1)
 
-    def run_cycle(self, rob: FleetRobot, block: BlockPlacement, idx: int | None) -> bool | None:
+    def run_cycle(
+        self, rob: FleetRobot, block: BlockPlacement, idx: int | None
+    ) -> bool | Literal["stalled"] | None:
         """Plan, schedule and record one cycle; False if the twin found none, None if it would
-        start at or after the robot's drop-out time (nothing recorded: the robot drops)."""
+        start at or after the robot's drop-out time (nothing recorded: the robot drops),
+        "stalled" if the robot stalls before it places the block (the moves before the stall
+        recorded, its body left where they took it; the block still to be placed)."""
         copy = self.copies[rob.copy_id]
         out = self.outcomes[rob.copy_id]
         support = idx is None
@@ -438,6 +482,8 @@ class _Sim:
         earliest = max(rob.clock_s, copy.release_s)
         if self.sequential:
             earliest = max(earliest, copy.busy_until_s)
+        if idx is not None:  # a block re-auctioned from a stalled robot waits for the detection
+            earliest = max(earliest, copy.not_before.get(idx, 0.0))
         for attempt in range(STANCE_RETRIES + 1):
             reply = self.planner(self._request(rob, block, support, home, barred))
             self.cycles += 1
@@ -460,12 +506,24 @@ class _Sim:
                      "structure does not carry it (stability service)")
                 )  # fmt: skip
                 return False
-        first = reply.steps[0] if reply.steps else None
+        steps = list(reply.steps)
+        stall = rob.stall_s
+        stalled = stall is not None and start + reply.duration_s > stall
+        if stalled:
+            assert stall is not None
+            steps = self._before_stall(steps, start, stall)
+            res = self._stalled_reservation(res, start, stall, steps)
+        first = steps[0] if steps else None
         pickup_s = first.duration_s if first and first.kind == "pickup" else 0.0
         self._commit(rob, res, deferred, waits, pickup_s)
+        placed = not stalled or any(st.kind in ("place", "support") for st in steps)
         t = start
-        landed = tuple((int(i), int(j), int(k)) for i, j, k in reply.landed_cells.tolist())
-        for st in reply.steps:
+        landed = (
+            tuple((int(i), int(j), int(k)) for i, j, k in reply.landed_cells.tolist())
+            if placed
+            else ()
+        )
+        for st in steps:
             cells = landed if st.kind in ("place", "support") else ()
             self.events.append(FleetEvent(t, st.duration_s, rob.name, rob.copy_id, st.kind,
                                           st.action, st.stance, block_idx, cells))  # fmt: skip
@@ -474,12 +532,17 @@ class _Sim:
             t += st.duration_s
         rob.clock_s = t
         copy.busy_until_s = max(copy.busy_until_s, t)
+        out.moves += len(steps)
+        out.step_on_moves += sum(st.kind == "step_on" for st in steps)
+        out.finish_s = max(out.finish_s, t)
+        if stalled:
+            assert stall is not None
+            self._stall(rob, copy, steps[-1].stance if steps else rob.home, stall)
+        if not placed:
+            return "stalled"
         copy.cells |= set(landed)
         if not support:
             copy.built.append((f"{len(copy.built)}:{block.block}", landed))
-        out.moves += reply.moves
-        out.step_on_moves += sum(st.kind == "step_on" for st in reply.steps)
-        out.finish_s = max(out.finish_s, t)
         copy.tier_end_s = max(copy.tier_end_s, self.reservations[-1].land_s)
         if support:
             out.supports += 1
@@ -488,7 +551,46 @@ class _Sim:
             out.placed += 1
             if self.on_placed is not None:
                 self.on_placed(rob.copy_id, out.placed, out.placements_planned)
-        return True
+        return True  # placed (a robot that stalled after placing is already out of the fleet)
+
+    @staticmethod
+    def _before_stall(steps: list[CycleStep], start_s: float, stall_s: float) -> list[CycleStep]:
+        """The steps of a cycle that end by the stall (the one under way does not finish)."""
+        kept: list[CycleStep] = []
+        t = start_s
+        for st in steps:
+            if t + st.duration_s > stall_s:
+                break
+            kept.append(st)
+            t += st.duration_s
+        return kept
+
+    @staticmethod
+    def _stalled_reservation(
+        res: Reservation, start_s: float, stall_s: float, steps: list[CycleStep]
+    ) -> Reservation:
+        """A cycle's reservation cut at the stall: its columns until then, its landing only
+        if it placed. (The body left there is the others' obstacle in the twin's plans, not a
+        reservation: one that never ended would defer every cycle near it for ever.)"""
+        placed = any(st.kind in ("place", "support") for st in steps)
+        return Reservation(
+            res.robot,
+            start_s,
+            stall_s,
+            res.land_s if placed else stall_s,
+            res.columns,
+            res.landed if placed else frozenset(),
+        )
+
+    def _stall(self, rob: FleetRobot, copy: _Copy, body: StanceState, stall_s: float) -> None:
+        """The robot stops dead at ``stall_s`` in ``body``: an obstacle, a load where it
+        stands on the structure, and its work re-auctioned once the heartbeat times out."""
+        rob.body = body
+        rob.clock_s = stall_s
+        self.stalls += 1
+        if _on_structure(body):
+            copy.standing.append((stall_s, math.inf, rob.name, body))
+        self._drop(rob, detect_s=stall_s + HEARTBEAT_TIMEOUT_S)
 
     def _others_standing(
         self, copy: _Copy, rob: FleetRobot, t0: float, t1: float
@@ -561,7 +663,7 @@ class _Sim:
                     return stances[bad]
         return None
 
-    def raise_pad(self, rob: FleetRobot, k_top: int) -> bool | None:
+    def raise_pad(self, rob: FleetRobot, k_top: int) -> bool | Literal["stalled"] | None:
         """Climb plates onto the robot's pad until its top is at course ``k_top``; as
         ``run_cycle`` answers (None: a plate would start after the robot drops out)."""
         while rob.pad_top < k_top:
@@ -570,13 +672,39 @@ class _Sim:
                 block=CLIMB_PLATE, yaw_quarter_turns=0, anchor=(i, j, rob.pad_top)
             )
             done = self.run_cycle(rob, plate, None)
-            if not done:
+            if done is not True:
                 return done
+            if not rob.alive:  # it stalled on the way back from the plate
+                return "stalled"
         return True
 
+    def _requeue_stalled(self, rob: FleetRobot, u: int) -> None:
+        """A stalled robot's unplaced block: auctioned like the rest of its work (which
+        ``_stall`` already moved), not before the stall is detected."""
+        copy = self.copies[rob.copy_id]
+        alive = [o for o in self.robots if o.copy_id == rob.copy_id and o.alive]
+        if not alive:
+            self.outcomes[rob.copy_id].failed.append(
+                (copy.source[u], rob.name, "no robot of the structure is left to place it")
+            )
+            copy.done.add(u)
+            return
+        owner = min(alive, key=lambda o: (self._bid(o, copy.units[u]), o.index))
+        wave = copy.waves[copy.tier]
+        q = wave.setdefault(owner.index, deque())
+        q.append(u)
+        ordered = sorted(q)
+        q.clear()
+        q.extend(ordered)
+        copy.not_before[u] = (rob.stall_s or 0.0) + HEARTBEAT_TIMEOUT_S
+        self.reassigned += 1
+
     # -- the main loop ------------------------------------------------------------------
-    def _drop(self, rob: FleetRobot) -> None:
-        """The robot stops; its remaining blocks go to the nearest robots still working."""
+    def _drop(self, rob: FleetRobot, detect_s: float | None = None) -> None:
+        """The robot stops; its remaining blocks are auctioned to the robots still working
+        (module docstring); after a stall, none starts before ``detect_s``."""
+        if not rob.alive:
+            return
         rob.alive = False
         copy = self.copies[rob.copy_id]
         alive = [o for o in self.robots if o.copy_id == rob.copy_id and o.alive]
@@ -590,14 +718,25 @@ class _Sim:
                         (copy.source[u], rob.name, "no robot of the structure is left to place it")
                     )
                 continue
-            owners = partition([copy.units[u] for u in left], [o.stripe for o in alive])
-            for u, owner in zip(left, owners, strict=True):
-                wave.setdefault(owner, deque()).append(u)
+            for u in left:
+                owner = min(alive, key=lambda o: (self._bid(o, copy.units[u]), o.index))
+                wave.setdefault(owner.index, deque()).append(u)
+                if detect_s is not None:
+                    copy.not_before[u] = detect_s
                 self.reassigned += 1
             for q in wave.values():  # keep the certified order within the tier
                 ordered = sorted(q)
                 q.clear()
                 q.extend(ordered)
+
+    @staticmethod
+    def _bid(rob: FleetRobot, block: BlockPlacement) -> float:
+        """A robot's price for a block, seconds: its distance to the block (from its stock
+        stripe, cells) at BID_S_PER_CELL, plus its clock (when it is free)."""
+        cells = block_cells(block)
+        ci, cj = float(cells[:, 0].mean()), float(cells[:, 1].mean())
+        distance = abs(rob.stripe.pad_i - ci) + abs(rob.stripe.pad_j - cj)
+        return distance * BID_S_PER_CELL + rob.clock_s
 
     def _advance_tiers(self) -> None:
         for copy in self.copies.values():
@@ -625,13 +764,16 @@ class _Sim:
             u = queue.popleft()
             b = copy.units[u]
             raised = self.raise_pad(rob, int(block_cells(b)[:, 2].max()))
-            done = self.run_cycle(rob, b, u) if raised else raised
+            done = self.run_cycle(rob, b, u) if raised is True else raised
             if done is None:  # it would start after the robot drops out
                 queue.appendleft(u)
                 self._drop(rob)
                 continue
+            if done == "stalled":  # the block is not placed: it goes to auction with the rest
+                self._requeue_stalled(rob, u)
+                continue
             copy.done.add(u)
-            if raised is False:
+            if raised is not True:
                 self.outcomes[rob.copy_id].failed.append(
                     (copy.source[u], rob.name, "its climb plate could not be placed")
                 )
@@ -645,14 +787,16 @@ def simulate(
     on_placed: OnPlaced | None = None,
     sequential: bool = False,
     judge: StanceJudge | None = None,
+    stall_s: Mapping[str, float] | None = None,
 ) -> FleetResult:
     """Build every structure of ``layout`` with its fleet on one clock (module docstring).
-    drop_s: robot name -> the simulated time it drops out; real_mode: force step-on mode on or
-    off for every robot (None: each structure's own flag); sequential: one robot of a
-    structure moves at a time (Fig. 6.8's sequential modes; the structures still run side by
-    side); judge: the stance check (None: stances are not checked)."""
+    drop_s: robot name -> the simulated time it drops out (at home, after its cycle);
+    stall_s: robot name -> the simulated time it stalls (dead, mid-cycle); real_mode: force
+    step-on mode on or off for every robot (None: each structure's own flag); sequential: one
+    robot of a structure moves at a time (Fig. 6.8's sequential modes; the structures still
+    run side by side); judge: the stance check (None: stances are not checked)."""
     t0 = time.perf_counter()
-    sim = _Sim(layout, planner, drop_s or {}, real_mode, on_placed, sequential, judge)
+    sim = _Sim(layout, planner, drop_s or {}, real_mode, on_placed, sequential, judge, stall_s)
     sim.run()
     events = tuple(sorted(sim.events, key=lambda e: (e.time_s, e.robot)))
     end = max((e.time_s + e.duration_s for e in events), default=0.0)

@@ -11,8 +11,13 @@ from proto.client import Client, connect
 from proto.fleet import Feed, Pose, SceneStructure, VillageScene
 from proto.messages import BlockPlacement
 from proto.twin import BUILD, CYCLE, BuildRequest
-from services.fleet.scene import merge_scene
-from services.fleet.simulate import FleetResult, occupancy_clashes, simulate
+from services.fleet.scene import block_cells, merge_scene
+from services.fleet.simulate import (
+    HEARTBEAT_TIMEOUT_S,
+    FleetResult,
+    occupancy_clashes,
+    simulate,
+)
 from tests.support import free_port
 
 pytestmark = pytest.mark.integration
@@ -178,3 +183,53 @@ def test_stance_checks_see_the_other_robots_standing_meanwhile(client: Client) -
             assert result.structures[0].placed == len(LEGS)
     assert seen[1] and max(seen[1]) == 0
     assert seen[2] and max(seen[2]) > 0
+
+
+def test_a_robot_that_stalls_mid_cycle_is_found_by_its_heartbeat_and_its_body_stays(
+    client: Client,
+) -> None:
+    """lg:1 stalls on its leg in the middle of a cycle: nothing of it happens after the stall,
+    its body stays where its last move left it (a load on the stance checks from then on, an
+    obstacle: a block it stands in is reported, not placed through it), and its work is
+    re-auctioned to lg:0 only once its heartbeat has been missing HEARTBEAT_TIMEOUT_S. Stalled
+    at home instead (before its first cycle), it leaves lg:0 the whole bench (all of it lg:0
+    reaches), its blocks
+    waiting for the detection."""
+    entry = SceneStructure(id="lg", name="legs", blocks=LEGS, robots=2)
+    scene = VillageScene(name="legs", structures=[entry])
+    normal = run(client, scene)
+    leg = {(c[0], c[1]) for b in LEGS if b.anchor[0] == 12 for c in block_cells(b).tolist()}
+    on_leg = [
+        e for e in normal.events
+        if e.robot == "lg:1" and e.kind not in ("place", "pickup")
+        and any(f.h_half_voxels > 0 and (c[0], c[1]) in leg
+                for f in e.stance.feet for c in f.stripe_cells())
+    ]  # fmt: skip
+    assert on_leg, "lg:1 never stands on its leg"
+    stand = on_leg[0]
+    stall_s = stand.time_s + stand.duration_s + 0.5  # that move done, the next under way
+    checked: list[list[object]] = []
+
+    def judge(blocks: object, stances: list[object], others: list[list[object]]) -> None:
+        checked.extend(others)
+
+    result = run(client, scene, stall_s={"lg:1": stall_s}, judge=judge)
+    (out,) = result.structures
+    mine = [e for e in result.events if e.robot == "lg:1"]
+    assert max(e.time_s + e.duration_s for e in mine) <= stall_s
+    assert mine[-1].stance == stand.stance  # the body stays where its last move left it
+    assert out.placed + len(out.failed) == len(LEGS) and result.reassigned > 0
+    assert all("occupied" in why or "reach" in why for _, _, why in out.failed), out.failed
+    cells = placed_cells(result, "lg")
+    assert len(cells) == len(set(cells))
+    assert any(stand.stance in o for o in checked)  # the body loads later stance checks
+    assert occupancy_clashes(result.events) == []
+
+    at_home = run(client, scene, stall_s={"lg:1": 1.0})
+    (home_out,) = at_home.structures
+    # as a lone robot, lg:0 does not reach the far leg's top course (see the one-robot case)
+    assert home_out.placed + len(home_out.failed) == len(LEGS) and home_out.placed >= 5
+    assert {e.robot for e in at_home.events if e.kind == "place"} == {"lg:0"}
+    first = min(e.time_s for e in at_home.events if e.robot == "lg:0" and e.kind == "pickup"
+                and e.block is not None and e.block % 2 == 1)  # fmt: skip
+    assert first >= 1.0 + HEARTBEAT_TIMEOUT_S  # lg:1's blocks wait for the detection
