@@ -129,6 +129,9 @@ def row(label: str, layout: Layout, robots: int, judge: StanceJudge | None) -> t
         f" {overhead:>6.1f} % [{thesis:>8}] {parallel.conflicts:>5} {wall:>8.1f}",
         flush=True,
     )
+    rides = sum(s.elevator_half_steps for s in parallel.structures)
+    waits = sum(s.elevator_wait_s for s in parallel.structures)
+    print(f"{'':<28} elevators: {rides} half-voxel steps, {waits:.0f} s of cycles waiting")
     failed = [f for s in parallel.structures for f in s.failed]
     if failed:
         print(f"{'':<28} {len(failed)} unplaced, e.g. block {failed[0][0]}: {failed[0][2]}")

@@ -177,6 +177,10 @@ class StructureBuild(Message):
     step_on_moves: int
     finish_s: float
     failed: list[str]
+    elevator_half_steps: int = 0
+    """Half-voxel steps its robots' elevators rode, up and down (Figure 5.4)."""
+    elevator_wait_s: float = 0.0
+    """Time its cycles waited for their block to come up the climb column."""
 
 
 class FleetBuildReply(Message):

@@ -101,6 +101,8 @@ def reply_of(layout: Layout, result: FleetResult) -> FleetBuildReply:
                 moves=s.moves,
                 step_on_moves=s.step_on_moves,
                 finish_s=s.finish_s,
+                elevator_half_steps=s.elevator_half_steps,
+                elevator_wait_s=s.elevator_wait_s,
                 failed=[
                     f"{'climb plate' if b is None else f'block {b}'} ({r}): {why}"
                     for b, r, why in s.failed

@@ -31,6 +31,13 @@ Nearness is by plan column: the cells a cycle's stances stand on and its block l
 grown by ``NEAR_CELLS``. So no two robots stand in one column at one time, and every cycle
 meets the world it was planned against.
 
+**The elevator** (Figure 5.4). Each robot's climb column is also its elevator's track: the
+elevator carries one block at a time from ground stock up the column to the pad top, where
+the robot picks it up, in half-voxel steps (one lobe pitch, ``ELEVATOR_HALF_STEP_S`` each, the
+robot's own climb quantum), goes back down for the next and climbs again as soon as it is
+down. A cycle's pickup waits until its block is at the pad top: the elevator gates the build
+only where a cycle is quicker than the ride (every ride is counted, half-steps and waits).
+
 **Drop-outs and stalls** (§7.2-7.3's dynamic reassignment). A robot given a drop-out time
 stops before its first cycle that would start after it, at home on its pad. A robot given a
 stall time stops dead at that time, in the middle of whatever cycle it is in: the moves it
@@ -78,6 +85,9 @@ HEARTBEAT_MISSED: Final[int] = 3
 """Heartbeats missed in a row before the coordinator declares a robot stalled."""
 HEARTBEAT_TIMEOUT_S: Final[float] = HEARTBEAT_S * HEARTBEAT_MISSED
 """From a stall to its detection: the robot's work is re-auctioned only then."""
+ELEVATOR_HALF_STEP_S: Final[float] = 2.0
+"""One elevator step, half a voxel: the drive wheels turn one lobe pitch (Figure 5.4). The
+thesis gives no time for it; 2 s (a robot move is 9 s) is this model's assumption."""
 BID_S_PER_CELL: Final[float] = 9.0
 """A bid's price of one cell of distance to the block, seconds (a move is 9 s, §6.5.1)."""
 
@@ -162,6 +172,8 @@ class FleetRobot:
     alive: bool = True
     body: StanceState | None = None
     """Where a stalled robot's body stands (None: at home on its pad)."""
+    lift_ready_s: float = 0.0
+    """When the elevator has the robot's next block at the pad top."""
     feed: tuple[str, int] | None = None
     """The shared feed point it picks up from (copy id, feed index); None: its own."""
 
@@ -215,6 +227,10 @@ class StructureOutcome:
     finish_s: float = 0.0
     failed: list[tuple[int | None, str, str]] = field(default_factory=list)
     """(block index or None for a plate, robot, reason)."""
+    elevator_half_steps: int = 0
+    """Half-voxel steps its robots' elevators made, up and down."""
+    elevator_wait_s: float = 0.0
+    """Time cycles waited for their block to come up the column."""
 
 
 @dataclass(frozen=True)
@@ -484,6 +500,9 @@ class _Sim:
             earliest = max(earliest, copy.busy_until_s)
         if idx is not None:  # a block re-auctioned from a stalled robot waits for the detection
             earliest = max(earliest, copy.not_before.get(idx, 0.0))
+        lifted = max(earliest, rob.lift_ready_s)  # its block up the column to the pad top
+        out.elevator_wait_s += lifted - earliest
+        earliest = lifted
         for attempt in range(STANCE_RETRIES + 1):
             reply = self.planner(self._request(rob, block, support, home, barred))
             self.cycles += 1
@@ -516,6 +535,8 @@ class _Sim:
         first = steps[0] if steps else None
         pickup_s = first.duration_s if first and first.kind == "pickup" else 0.0
         self._commit(rob, res, deferred, waits, pickup_s)
+        if first is not None and first.kind == "pickup":
+            self._lift(rob, out, start + pickup_s, support)
         placed = not stalled or any(st.kind in ("place", "support") for st in steps)
         t = start
         landed = (
@@ -552,6 +573,15 @@ class _Sim:
             if self.on_placed is not None:
                 self.on_placed(rob.copy_id, out.placed, out.placements_planned)
         return True  # placed (a robot that stalled after placing is already out of the fleet)
+
+    @staticmethod
+    def _lift(rob: FleetRobot, out: StructureOutcome, picked_s: float, support: bool) -> None:
+        """The elevator, unloaded at ``picked_s``, rides down and brings the next block up to
+        the pad top the robot will pick it from (one course higher after a climb plate)."""
+        down = HALF_VOXELS_PER_VOXEL * rob.pad_top
+        up = HALF_VOXELS_PER_VOXEL * (rob.pad_top + (1 if support else 0))
+        rob.lift_ready_s = picked_s + (down + up) * ELEVATOR_HALF_STEP_S
+        out.elevator_half_steps += down + up
 
     @staticmethod
     def _before_stall(steps: list[CycleStep], start_s: float, stall_s: float) -> list[CycleStep]:

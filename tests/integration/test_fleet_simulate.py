@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterator
 
 import pytest
@@ -11,8 +12,10 @@ from proto.client import Client, connect
 from proto.fleet import Feed, Pose, SceneStructure, VillageScene
 from proto.messages import BlockPlacement
 from proto.twin import BUILD, CYCLE, BuildRequest
+from services.fleet import simulate as simulate_module
 from services.fleet.scene import block_cells, merge_scene
 from services.fleet.simulate import (
+    ELEVATOR_HALF_STEP_S,
     HEARTBEAT_TIMEOUT_S,
     FleetResult,
     occupancy_clashes,
@@ -233,3 +236,40 @@ def test_a_robot_that_stalls_mid_cycle_is_found_by_its_heartbeat_and_its_body_st
     first = min(e.time_s for e in at_home.events if e.robot == "lg:0" and e.kind == "pickup"
                 and e.block is not None and e.block % 2 == 1)  # fmt: skip
     assert first >= 1.0 + HEARTBEAT_TIMEOUT_S  # lg:1's blocks wait for the detection
+
+
+def test_each_block_comes_up_the_climb_column_on_the_elevator(
+    client: Client, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A robot builds a 4x4 tower of 2x2 blocks four courses high, its pad rising a plate a
+    course: every pickup waits for the elevator to come down from the last one and climb, in
+    half-voxel steps, to the pad top it picks from (Figure 5.4). At 2 s a step a cycle always
+    outlasts the ride; an elevator fifteen times slower holds the build up."""
+    tower = [
+        BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(i, j, k))
+        for k in range(4)
+        for i in (0, 2)
+        for j in (0, 2)
+    ]
+    scene = VillageScene(
+        name="tower", structures=[SceneStructure(id="tw", name="tower", blocks=tower)]
+    )
+    for step_s in (ELEVATOR_HALF_STEP_S, 15 * ELEVATOR_HALF_STEP_S):
+        monkeypatch.setattr(simulate_module, "ELEVATOR_HALF_STEP_S", step_s)
+        result = run(client, scene)
+        (out,) = result.structures
+        assert out.placed == len(tower) and out.supports >= 3 and not out.failed
+        picks = sorted((e for e in result.events if e.kind == "pickup"), key=lambda e: e.time_s)
+        rides = 0
+        for before, after in itertools.pairwise(picks):
+            down, up = before.stance.feet[0].h_half_voxels, after.stance.feet[0].h_half_voxels
+            rides += down + up
+            ready = before.time_s + before.duration_s + (down + up) * step_s
+            assert after.time_s >= ready - 1e-9
+        assert out.elevator_half_steps >= rides > 0
+        if step_s == ELEVATOR_HALF_STEP_S:
+            assert out.elevator_wait_s == 0.0
+            quick = result.sim_time_s
+        else:
+            assert out.elevator_wait_s > 0.0
+            assert result.sim_time_s == pytest.approx(quick + out.elevator_wait_s)
