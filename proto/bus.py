@@ -29,7 +29,7 @@ import sqlite3
 import tempfile
 import threading
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -253,6 +253,18 @@ def open_session(config: BusConfig) -> zenoh.Session:
     """Open a Zenoh session; raises zenoh.ZError when no router can be reached in time."""
     zenoh.try_init_log_from_env()
     return zenoh.open(config.to_zenoh())
+
+
+def put_commands(session: zenoh.Session, items: Iterable[tuple[str, bytes]]) -> None:
+    """Publish msgpack payloads (key, bytes) that must not be lost, in order: robot events a
+    bridge turns into robot commands. A plain ``put`` drops a sample when the outgoing buffer
+    is full (zenoh's default congestion control for publications); these block until there is
+    room instead."""
+    encoding = zenoh.Encoding(codec.MSGPACK)
+    for key, payload in items:
+        session.put(
+            key, payload, encoding=encoding, congestion_control=zenoh.CongestionControl.BLOCK
+        )
 
 
 def instance_name() -> str:

@@ -11,13 +11,14 @@ to robots whose hardware link is on.
 
 from __future__ import annotations
 
+import contextlib
 from typing import Final
 
 import zenoh
 from prometheus_client import Counter, Gauge, Histogram
 
 from proto import codec, keys
-from proto.bus import SOLVER_HANDLER_THREADS, BusConfig, ServiceRuntime
+from proto.bus import SOLVER_HANDLER_THREADS, BusConfig, ServiceRuntime, put_commands
 from proto.client import Client
 from proto.errors import ServiceError
 from proto.fleet import (
@@ -115,13 +116,11 @@ def build(
             planned.labels(structure=s.copy_id).set(s.placements_planned)
         session = runtime.session
         if request.play and session is not None:
-            encoding = zenoh.Encoding(codec.MSGPACK)
-            try:
-                for event in reply.events:
-                    key = keys.evt(runtime.site, SERVICE, ROBOT_TOPIC, str(event.robot))
-                    session.put(key, codec.encode(event), encoding=encoding)
-            except zenoh.ZError:  # a closing session must not fail the stored result
-                pass
+            with contextlib.suppress(zenoh.ZError):  # a closing session keeps the result
+                put_commands(session, (
+                    (keys.evt(runtime.site, SERVICE, ROBOT_TOPIC, str(e.robot)), codec.encode(e))
+                    for e in reply.events
+                ))  # fmt: skip
         return reply
 
     runtime.serve(SCENE, handle_scene)

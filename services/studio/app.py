@@ -33,13 +33,13 @@ from typing import Any, Final, Literal
 
 import numpy as np
 import viser
-import zenoh
 from numpy.typing import NDArray
 
 from deploy.site import free_loopback_port
 from proto import codec, keys
 from proto.bridge import LINK, RESUME_ROBOT, LinkRequest, RobotRequest
 from proto.bridge import STATUS as BRIDGE_STATUS
+from proto.bus import put_commands
 from proto.client import Client
 from proto.errors import LatticeTwinError, ServiceUnavailable
 from proto.evolver import EVOLVE, SUPPORTS, EvolveReply, EvolveRequest, SupportsRequest
@@ -707,12 +707,12 @@ class Studio:
         on the studio's robot topic, which the bridge relays (dry run: it prints them)."""
         if self.state.hardware == "off" or step <= self._mirrored_upto:
             return
-        session = self.client.session
         key = keys.evt(self.client.site, STUDIO_SOURCE, ROBOT_TOPIC, str(MIRROR_ROBOT_ID))
-        for event in self._events[self._mirrored_upto : step]:
-            if event.robot == MIRRORED_TIMELINE_ROBOT:
-                mirrored = event.model_copy(update={"robot": MIRROR_ROBOT_ID})
-                session.put(key, codec.encode(mirrored), encoding=zenoh.Encoding(codec.MSGPACK))
+        put_commands(self.client.session, (
+            (key, codec.encode(e.model_copy(update={"robot": MIRROR_ROBOT_ID})))
+            for e in self._events[self._mirrored_upto : step]
+            if e.robot == MIRRORED_TIMELINE_ROBOT
+        ))  # fmt: skip
         self._mirrored_upto = step
 
     def _show_step(self, step: int) -> None:

@@ -11,6 +11,7 @@ the same library.
 
 from __future__ import annotations
 
+import contextlib
 import tempfile
 import threading
 from pathlib import Path
@@ -19,7 +20,7 @@ from typing import Final
 import zenoh
 
 from proto import codec, keys
-from proto.bus import BusConfig, ServiceRuntime
+from proto.bus import BusConfig, ServiceRuntime, put_commands
 from proto.jobs import ProgressSink
 from proto.messages import Empty
 from proto.twin import (
@@ -94,13 +95,11 @@ def build(
         reply = handle_build(request, sink)
         session = runtime.session
         if session is not None:  # play the timeline: every robot state on its event key
-            encoding = zenoh.Encoding(codec.MSGPACK)
-            try:
-                for event in reply.events:
-                    key = keys.evt(runtime.site, SERVICE, ROBOT_TOPIC, str(event.robot))
-                    session.put(key, codec.encode(event), encoding=encoding)
-            except zenoh.ZError:  # a closing session must not fail the stored result
-                pass
+            with contextlib.suppress(zenoh.ZError):  # a closing session keeps the result
+                put_commands(session, (
+                    (keys.evt(runtime.site, SERVICE, ROBOT_TOPIC, str(e.robot)), codec.encode(e))
+                    for e in reply.events
+                ))  # fmt: skip
         return reply
 
     runtime.serve(FK, handle_fk)

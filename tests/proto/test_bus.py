@@ -8,9 +8,10 @@ from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
+import zenoh
 
 from proto import codec
-from proto.bus import BusConfig, ServiceRuntime, live_services, session_scope
+from proto.bus import BusConfig, ServiceRuntime, live_services, put_commands, session_scope
 from proto.client import Client
 from proto.errors import CallTimeout, RemoteError, ServiceError, ServiceUnavailable
 from proto.messages import Empty, ErrorReply, Message
@@ -145,3 +146,37 @@ def test_info_and_liveliness(echo_service: ServiceRuntime, client: Client) -> No
     assert about.procedures == ["echo", "info"]
     assert about.metrics_port and about.metrics_port > 0
     assert ("echoer", echo_service.instance) in live_services(client.session, SITE)
+
+
+def test_commands_published_in_a_burst_all_arrive_in_order(router_endpoint: str) -> None:
+    """put_commands blocks where a plain put would drop: a burst of 5,000 robot events to a
+    subscriber that stops now and then arrives whole and in order (the twin's 364-event cube
+    build once lost 34 of them on a loaded machine)."""
+    n = 5_000
+    got: list[int] = []
+    done = threading.Event()
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        got.append(int.from_bytes(sample.payload.to_bytes()[:4], "little"))
+        if len(got) % 500 == 0:
+            time.sleep(0.05)  # a slow consumer
+        if len(got) == n:
+            done.set()
+
+    config = BusConfig(connect=(router_endpoint,))
+    with session_scope(config) as pub, session_scope(config) as sub_session:
+        sub = sub_session.declare_subscriber("lt/t/@v1/twin/evt/robots/*", on_sample)
+        try:
+            time.sleep(0.5)  # the subscription reaches the router
+            payload = bytes(1020)
+            put_commands(
+                pub,
+                (
+                    ("lt/t/@v1/twin/evt/robots/0", i.to_bytes(4, "little") + payload)
+                    for i in range(n)
+                ),
+            )
+            assert done.wait(30), f"{len(got)} of {n} arrived"
+        finally:
+            sub.undeclare()
+    assert got == list(range(n))
