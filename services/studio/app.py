@@ -748,14 +748,25 @@ class Studio:
             [e.stance for e in self._events], [e.robot for e in self._events], n_robots, step
         )
         positions, scales, colours = robot_boxes(stances, self._grid.origin_m, self._grid.pitch_m)
+        self._robots = self._boxes("/robots", positions, scales, colours)
+
+    def _boxes(
+        self,
+        name: str,
+        positions: NDArray[np.float32],
+        scales: NDArray[np.floating],
+        colours: NDArray[np.uint8],
+    ) -> viser.BatchedMeshHandle:
+        """One batched mesh of the lattice's box, a position, scale and colour per box."""
+        assert self._grid is not None
         vertices, faces = box_mesh(self._grid.pitch_m)
-        self._robots = self.server.scene.add_batched_meshes_simple(
-            "/robots",
+        return self.server.scene.add_batched_meshes_simple(
+            name,
             vertices,
             faces,
             batched_wxyzs=np.tile(np.array([1.0, 0.0, 0.0, 0.0], np.float32), (len(positions), 1)),
             batched_positions=positions,
-            batched_scales=scales,
+            batched_scales=np.asarray(scales, dtype=np.float32),
             batched_colors=colours,
             flat_shading=True,
             lod="off",
@@ -821,18 +832,7 @@ class Studio:
         positions, scales, colours = footprint_pads(
             self._footprints, self._grid.origin_m, self._grid.pitch_m
         )
-        vertices, faces = box_mesh(self._grid.pitch_m)
-        self._pads = self.server.scene.add_batched_meshes_simple(
-            "/village",
-            vertices,
-            faces,
-            batched_wxyzs=np.tile(np.array([1.0, 0.0, 0.0, 0.0], np.float32), (len(positions), 1)),
-            batched_positions=positions,
-            batched_scales=scales,
-            batched_colors=colours,
-            flat_shading=True,
-            lod="off",
-        )
+        self._pads = self._boxes("/village", positions, scales, colours)
 
     def _clear_village(self) -> None:
         self._poses, self._footprints = [], []
@@ -1106,19 +1106,8 @@ class Studio:
         self._drawn, self._colours = blocks, colours
         if len(blocks.cells) == 0:
             return
-        vertices, faces = box_mesh(self._grid.pitch_m)
-        n = len(blocks.cells)
-        mesh = self.server.scene.add_batched_meshes_simple(
-            "/structure",
-            vertices,
-            faces,
-            batched_wxyzs=np.tile(np.array([1.0, 0.0, 0.0, 0.0], np.float32), (n, 1)),
-            batched_positions=cell_centres_m(blocks.cells, self._grid.origin_m, self._grid.pitch_m),
-            batched_scales=np.asarray(scales, dtype=np.float32),
-            batched_colors=colours,
-            flat_shading=True,
-            lod="off",
-        )
+        centres = cell_centres_m(blocks.cells, self._grid.origin_m, self._grid.pitch_m)
+        mesh = self._boxes("/structure", centres, scales, colours)
 
         @mesh.on_click
         def _(event: viser.SceneNodePointerEvent[viser.BatchedMeshHandle]) -> None:
