@@ -613,14 +613,13 @@ class _Sim:
         )
 
     def _stall(self, rob: FleetRobot, copy: _Copy, body: StanceState, stall_s: float) -> None:
-        """The robot stops dead at ``stall_s`` in ``body``: an obstacle, a load where it
-        stands on the structure, and its work re-auctioned once the heartbeat times out."""
+        """The robot stops dead at ``stall_s`` in ``body``: an obstacle, and a load where it
+        stands on the structure (``run`` re-auctions its work once the heartbeat times out)."""
         rob.body = body
         rob.clock_s = stall_s
         self.stalls += 1
         if _on_structure(body):
             copy.standing.append((stall_s, math.inf, rob.name, body))
-        self._drop(rob, detect_s=stall_s + HEARTBEAT_TIMEOUT_S)
 
     def _others_standing(
         self, copy: _Copy, rob: FleetRobot, t0: float, t1: float
@@ -704,30 +703,9 @@ class _Sim:
             done = self.run_cycle(rob, plate, None)
             if done is not True:
                 return done
-            if not rob.alive:  # it stalled on the way back from the plate
+            if rob.body is not None:  # it stalled on the way back from the plate
                 return "stalled"
         return True
-
-    def _requeue_stalled(self, rob: FleetRobot, u: int) -> None:
-        """A stalled robot's unplaced block: auctioned like the rest of its work (which
-        ``_stall`` already moved), not before the stall is detected."""
-        copy = self.copies[rob.copy_id]
-        alive = [o for o in self.robots if o.copy_id == rob.copy_id and o.alive]
-        if not alive:
-            self.outcomes[rob.copy_id].failed.append(
-                (copy.source[u], rob.name, "no robot of the structure is left to place it")
-            )
-            copy.done.add(u)
-            return
-        owner = min(alive, key=lambda o: (self._bid(o, copy.units[u]), o.index))
-        wave = copy.waves[copy.tier]
-        q = wave.setdefault(owner.index, deque())
-        q.append(u)
-        ordered = sorted(q)
-        q.clear()
-        q.extend(ordered)
-        copy.not_before[u] = (rob.stall_s or 0.0) + HEARTBEAT_TIMEOUT_S
-        self.reassigned += 1
 
     # -- the main loop ------------------------------------------------------------------
     def _drop(self, rob: FleetRobot, detect_s: float | None = None) -> None:
@@ -799,8 +777,12 @@ class _Sim:
                 queue.appendleft(u)
                 self._drop(rob)
                 continue
-            if done == "stalled":  # the block is not placed: it goes to auction with the rest
-                self._requeue_stalled(rob, u)
+            if rob.body is not None:  # it stalled: its work, this block too if it is not
+                if done == "stalled":  # placed, goes to auction once the heartbeat times out
+                    queue.appendleft(u)
+                else:
+                    copy.done.add(u)
+                self._drop(rob, detect_s=rob.clock_s + HEARTBEAT_TIMEOUT_S)
                 continue
             copy.done.add(u)
             if raised is not True:

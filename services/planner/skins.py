@@ -194,10 +194,8 @@ def _stance_cover(panel: Panel, owner: dict[Cell, int]) -> set[int]:
 
 
 def _placeable(panel: Panel, owner: dict[Cell, int]) -> bool:
-    if panel.face == "+z":
-        return True
-    after, before = panel_window(panel, owner, len(owner) + 1)
-    return after < before
+    """Whether some moment of the build order lets the panel go in (module docstring)."""
+    return max(_carriers(panel, owner)) < min(_stance_cover(panel, owner), default=len(owner))
 
 
 def panel_window(panel: Panel, owner: dict[Cell, int], n_blocks: int) -> tuple[int, int]:
