@@ -93,6 +93,23 @@ def volume_cells(panel: Panel) -> NDArray[np.int64]:
     return np.asarray(panel.cells, dtype=np.int64).reshape(-1, 3) + normal
 
 
+GROUND_REACH_COURSES: Final[int] = 2
+"""A wall panel whose top row lies below this course is placed by a robot on the ground
+beside the structure (its reach with the arm raised, two voxels); a higher one from a stance
+on the top face of its top row of cells, reaching down the face (§5.2.3's reach rule)."""
+
+
+def stance_cover_cells(panel: Panel) -> list[tuple[int, int, int]]:
+    """The cells whose blocks would wall a panel in: the cells over its top row, where the
+    robot stands to place it (none for a top skin or a panel reached from the ground)."""
+    if panel.face == "+z":
+        return []
+    top = max(int(c[2]) for c in panel.cells)
+    if top < GROUND_REACH_COURSES:
+        return []
+    return [(int(c[0]), int(c[1]), top + 1) for c in panel.cells if int(c[2]) == top]
+
+
 def panel_box_m(panel: Panel) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The plate's axis-aligned box (lo, hi), lattice metres: the covered cells' face
     rectangle, extruded PANEL_THICKNESS_M outwards."""

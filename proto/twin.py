@@ -16,6 +16,7 @@ from pydantic import Field
 from proto.lattice import HALF_VOXELS_PER_VOXEL
 from proto.messages import Array, BlockPlacement, Cells, Empty, Message, Vec3
 from proto.procedures import JobProcedure, Procedure
+from proto.skins import SkinLayout
 
 
 class FkRequest(Message):
@@ -245,7 +246,9 @@ class BuildRequest(Message):
     """Build one structure with robots taking turns (§4.6): ``blocks`` in build order (the
     planner's sequence, executed unchanged but for the stagger pass), or a solid cube of 2x2
     blocks of edge ``cube_edge`` (Fig. 6.9). real_mode: step back onto each placed block
-    (§5.1.2). A job; its robot states are published on ``lt/{site}/@v1/twin/evt/robots/{i}``."""
+    (§5.1.2). skin: panels (the planner's ``skin`` layout) set in the world as the build
+    reaches them, obstacles from then on (§5.2.3). A job; its robot states are published on
+    ``lt/{site}/@v1/twin/evt/robots/{i}``."""
 
     name: str = "structure"
     blocks: list[BlockPlacement] = Field(default_factory=list)
@@ -253,6 +256,7 @@ class BuildRequest(Message):
     robots: int = Field(default=1, ge=1, le=4)
     real_mode: bool = False
     order: Literal["given", "auto"] = "given"
+    skin: SkinLayout | None = None
 
 
 class RobotEvent(Message):
@@ -289,6 +293,10 @@ class BuildReply(Message):
     planning_wall_s: float
     moves_per_block: list[int]
     events: list[RobotEvent]
+    panels_set_s: list[float] = Field(default_factory=list)
+    """Per panel of the request's skin: the simulated time it was set (-1: never)."""
+    panels_late: list[str] = Field(default_factory=list)
+    """Wall panels the build never reached, each with why (walled in, volume taken)."""
 
 
 SERVICE: Final[str] = "twin"

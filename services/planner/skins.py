@@ -14,12 +14,13 @@ structure is analysed with exactly the mass its panels add (applied at the carry
 not half a cell out at the plate: the Load type's point).
 
 **Order.** A wall panel is placed from a stance on the top face of its top row of cells,
-reaching down the face (``GROUND_REACH_COURSES``: a panel lower than that is placed from the
-ground beside the structure): after the last block that carries it, and before a block covers
-that stance (what would wall it in). Each panel goes in at the first such moment; one with no
-such moment is reported unreachable, never placed out of order. Top skins go after every
-block, once no robot needs to walk those faces again. This is the pipeline's reach rule; the
-twin has no validated panel gesture yet.
+reaching down the face (``proto.skins.GROUND_REACH_COURSES``: a panel lower than that is
+placed from the ground beside the structure): after the last block that carries it, and
+before a block covers that stance (what would wall it in). Each panel goes in at the first
+such moment; one with no such moment is reported unreachable, never placed out of order. Top
+skins go after every block, once no robot needs to walk those faces again. This is the
+pipeline's reach rule; the twin has no validated panel gesture yet (it sets each panel at
+its moment and walks around it, ``services.twin.build``).
 """
 
 from __future__ import annotations
@@ -44,13 +45,10 @@ from proto.skins import (
     boxes_overlap,
     panel_box_m,
     panel_weight_n,
+    stance_cover_cells,
     volume_cells,
 )
 from proto.stability import Load
-
-GROUND_REACH_COURSES: Final[int] = 2
-"""A wall panel whose top row lies below this course is placed by a robot on the ground
-beside the structure (its reach with the arm raised, two voxels)."""
 
 Cell = tuple[int, int, int]
 
@@ -182,15 +180,8 @@ def _carriers(panel: Panel, owner: dict[Cell, int]) -> set[int]:
 
 
 def _stance_cover(panel: Panel, owner: dict[Cell, int]) -> set[int]:
-    """The blocks that would cover the panel's stance (none for a top skin or a panel
-    reached from the ground)."""
-    if panel.face == "+z":
-        return set()
-    top = max(int(c[2]) for c in panel.cells)
-    if top < GROUND_REACH_COURSES:
-        return set()
-    over = [(int(c[0]), int(c[1]), top + 1) for c in panel.cells if int(c[2]) == top]
-    return {owner[c] for c in over if c in owner}
+    """The blocks that would cover the panel's stance (``proto.skins.stance_cover_cells``)."""
+    return {owner[c] for c in stance_cover_cells(panel) if c in owner}
 
 
 def _placeable(panel: Panel, owner: dict[Cell, int]) -> bool:

@@ -22,6 +22,14 @@ the robot whose turn it is (round-robin, one robot moving at a time on one simul
    return) must validate, else it falls back to the plain return walk. Off real mode it
    always walks straight back to its stock pad.
 
+**Skins** (§5.2.3). With a skin layout, each wall panel goes into the world at the first
+moment its cells all stand and its plate's volume (``panel_slabs``) is free of climb plates
+and robots, unless a block already covers the stance it is placed from
+(``proto.skins.stance_cover_cells``: then it is walled in and reported); top skins go in once
+every block is down. From then on its plate is an obstacle nothing stands on, for every
+walk, stance and carried block. No robot time is charged for a panel: the twin has no
+validated panel gesture yet, so panels are set, not placed.
+
 A block with no feasible family is recorded in ``BuildResult.failed`` and the build goes on;
 a robot that cannot get home is *stranded* and its later blocks fail with that reason.
 Durations: every locomotion action its ``duration_s`` (9.0 s, §6.5.1), the gestures theirs.
@@ -39,6 +47,7 @@ from typing import Final, Literal
 from proto.catalog import block as catalog_block
 from proto.lattice import HALF_VOXELS_PER_VOXEL
 from proto.messages import BlockPlacement
+from proto.skins import Panel, SkinLayout, stance_cover_cells, volume_cells
 from services.twin.locomotion import NOMINAL_MOVE_S
 from services.twin.placement import (
     PlacementChoice,
@@ -53,6 +62,7 @@ from services.twin.timeline import BuildResult, Event, EventKind, FailedBlock, P
 from services.twin.world import (
     STANCE_HEADROOM_HALF_VOXELS,
     Foot,
+    Slab,
     Stance,
     World,
 )
@@ -159,6 +169,15 @@ def walk_to(
     return None
 
 
+def panel_slabs(panel: Panel) -> frozenset[Slab]:
+    """A skin panel's plate as blocked slabs: both slabs of every neighbouring cell it lies in
+    (``proto.skins.volume_cells``). The 12 mm plate fills only the face side of those cells,
+    but a foot's stripe or a swung leg there would meet it, so the whole cell is refused."""
+    return frozenset(
+        (int(i), int(j), 2 * int(k) + d) for i, j, k in volume_cells(panel).tolist() for d in (0, 1)
+    )
+
+
 def body_slabs(stance: Stance) -> set[tuple[int, int, int]]:
     """A robot standing at ``stance`` as an obstacle for the others: its stripes up to the
     stance headroom, half-voxel slabs."""
@@ -238,7 +257,7 @@ def select_placement(
     barred: set[tuple[int, int, int]] = set()
     reason = ""
     for _ in range(GATE_RETRIES + 1):
-        trial = World(world.slabs | barred) if barred else world
+        trial = world.with_slabs(blocked=barred) if barred else world
         choice = None
         for q in range(symmetry_period(name)):  # the feed presents what Eq. 4.1 asks for
             choice = choose_placement(
@@ -250,7 +269,7 @@ def select_placement(
         if choice is None or choice.status != "placed" or choice.stance is None:
             return reason or (choice.reason if choice else "no orientation")
         landed = {(i, j, 2 * k + d) for i, j, k in choice.landing_cells for d in (0, 1)}
-        after = World(world.slabs | landed)
+        after = world.with_slabs(landed)
         walk = walk_to(after, choice.stance, home, settings.plan_settings)
         if walk is not None:
             return choice, walk
@@ -304,7 +323,7 @@ def plan_cycle(
                            choice.stance))  # fmt: skip
     stepped = False
     if real_mode and not support:
-        after = World(world.slabs | {(i, j, 2 * k + d) for i, j, k in landed for d in (0, 1)})
+        after = world.with_slabs({(i, j, 2 * k + d) for i, j, k in landed for d in (0, 1)})
         on, walk_on = step_on_walks(after, choice.stance, home, landed, s)
         if on is not None and walk_on is not None:
             stepped, walk = True, walk_on
@@ -317,9 +336,17 @@ def plan_cycle(
 class _Executor:
     """One build: the world, the clock, the robots and the records."""
 
-    def __init__(self, blocks: Sequence[BlockPlacement], n_robots: int, s: BuildSettings) -> None:
+    def __init__(
+        self, blocks: Sequence[BlockPlacement], n_robots: int, s: BuildSettings,
+        skin: SkinLayout | None = None,
+    ) -> None:  # fmt: skip
         self.blocks, self.s = blocks, s
         self.slabs: set[tuple[int, int, int]] = set()
+        self.panels: list[Panel] = list(skin.panels) if skin else []
+        self.pending = [p for p, panel in enumerate(self.panels) if panel.face != "+z"]
+        self.panel_slabs: set[Slab] = set()
+        self.panels_set: list[tuple[int, float]] = []
+        self.panels_late: list[tuple[int, str]] = []
         self.clock = 0.0
         self.events: list[Event] = []
         self.placements: list[Placement] = []
@@ -333,12 +360,54 @@ class _Executor:
             self.robots.append(_Robot(r, pick, pick, real))
 
     def world_for(self, rid: int) -> World:
-        """The built world plus every other robot's body."""
-        slabs = set(self.slabs)
+        """The built world plus every other robot's body and the panels set so far
+        (obstacles nothing stands on)."""
+        blocked = set(self.panel_slabs)
         for other in self.robots:
             if other.rid != rid:
-                slabs |= other.body_slabs()
-        return World(frozenset(slabs))
+                blocked |= other.body_slabs()
+        return World(frozenset(self.slabs), frozenset(blocked))
+
+    def set_panels(self, final: bool = False) -> None:
+        """Set every pending wall panel whose moment has come (module docstring); with
+        ``final``, the top skins too, and report the wall panels still waiting."""
+        bodies = set().union(*(r.body_slabs() for r in self.robots))
+        waiting: list[int] = []
+        for p in self.pending:
+            panel = self.panels[p]
+            if any((int(i), int(j), 2 * int(k)) not in self.slabs for i, j, k in panel.cells):
+                waiting.append(p)
+                continue
+            cover = [c for c in stance_cover_cells(panel) if (c[0], c[1], 2 * c[2]) in self.slabs]
+            if cover:
+                self.panels_late.append(
+                    (p, f"walled in: the block at {cover[0]} covers its stance")
+                )
+                continue
+            plate = panel_slabs(panel)
+            if plate & (self.slabs | bodies):
+                waiting.append(p)
+                continue
+            self.panel_slabs |= plate
+            self.panels_set.append((p, self.clock))
+        self.pending = waiting
+        if not final:
+            return
+        for p in waiting:
+            why = (
+                "its cells never all stood"
+                if any(
+                    (int(i), int(j), 2 * int(k)) not in self.slabs
+                    for i, j, k in self.panels[p].cells
+                )
+                else "a climb plate or a robot stood in its plate's volume to the end"
+            )
+            self.panels_late.append((p, why))
+        self.pending = []
+        for p, panel in enumerate(self.panels):
+            if panel.face == "+z":
+                self.panel_slabs |= panel_slabs(panel)
+                self.panels_set.append((p, self.clock))
 
     def emit(self, rob: _Robot, kind: EventKind, action: str, dur: float, stance: Stance,
              block: int | None, cells: tuple[Cell, ...] = ()) -> None:  # fmt: skip
@@ -379,6 +448,7 @@ class _Executor:
             self.emit(rob, step.kind, step.action, step.duration_s, step.stance, idx, landed)
         self.slabs |= {(i, j, 2 * k + d) for i, j, k in planned.landed for d in (0, 1)}
         rob.pickup = target_home
+        self.set_panels()
         own = self.events[n0:]
         moves = (
             PICKUP_MOVES + PLACE_MOVES + sum(e.kind in ("walk", "step_on", "return") for e in own)
@@ -399,11 +469,13 @@ class _Executor:
 
 
 def build_structure(
-    blocks: Sequence[BlockPlacement], robots: int = 1, settings: BuildSettings | None = None
-) -> BuildResult:
+    blocks: Sequence[BlockPlacement], robots: int = 1, settings: BuildSettings | None = None,
+    skin: SkinLayout | None = None,
+) -> BuildResult:  # fmt: skip
     """Build ``blocks`` with ``robots`` robots taking turns (module docstring); every block is
     placed or reported in ``failed``, never raised. A chain is placed as its members
-    (``stagger.expand_chains``), each one placement of the chain's sequence index."""
+    (``stagger.expand_chains``), each one placement of the chain's sequence index. With
+    ``skin``, its panels are set as the build reaches them (module docstring)."""
     t0 = time.perf_counter()
     s = settings or BuildSettings()
     if robots < 1:
@@ -411,7 +483,7 @@ def build_structure(
     units, source = expand_chains(blocks)
     base = auto_order(units) if s.order == "auto" else list(range(len(units)))
     order = [base[i] for i in stagger_order([units[i] for i in base])] if s.stagger_pass else base
-    ex = _Executor(units, robots, s)
+    ex = _Executor(units, robots, s, skin)
     starts = tuple(r.stance for r in ex.robots)
     for turn, u in enumerate(order):
         rob = ex.robots[turn % robots]
@@ -425,6 +497,7 @@ def build_structure(
         if catalog_block(b.block).n_cells != len(cells):  # pragma: no cover - catalog invariant
             raise ValueError(f"block {source[u]} is not a catalog block")
         ex.cycle(rob, source[u], b.block, cells, b.yaw_quarter_turns)
+    ex.set_panels(final=True)
     done = sum(p.block is not None for p in ex.placements)
     moves = sum(p.moves for p in ex.placements)
     return BuildResult(
@@ -432,4 +505,5 @@ def build_structure(
         tuple(source[u] for u in order), starts, moves, done, len(ex.placements) - done,
         ex.clock, time.perf_counter() - t0,
         moves / done if done else 0.0, ex.clock / done if done else 0.0, len(units),
+        tuple(ex.panels_set), tuple(ex.panels_late),
     )  # fmt: skip

@@ -13,6 +13,7 @@ from proto.catalog import block as catalog_block
 from proto.errors import ServiceError
 from proto.lattice import PITCH_M
 from proto.messages import BlockPlacement, Empty
+from proto.skins import volume_cells
 from proto.twin import (
     ActionInfo,
     BuildReply,
@@ -241,7 +242,7 @@ def handle_cycle(request: CycleRequest) -> CycleReply:
     for r in request.robots:
         others |= body_slabs(_stance(r))
     if others:
-        world = World(world.slabs | others)
+        world = world.with_slabs(blocked=others)
     start = _stance(request.start)
     home = start if request.home is None else _stance(request.home)
     with ROBOT_LOCK:
@@ -308,18 +309,47 @@ def build_blocks(request: BuildRequest) -> list[BlockPlacement]:
     return list(request.blocks)
 
 
+def _check_skin(request: BuildRequest, blocks: list[BlockPlacement]) -> None:
+    """Every panel covers cells the structure fills, and no plate lies inside it."""
+    if request.skin is None:
+        return
+    filled = {
+        (int(i), int(j), int(k))
+        for b in blocks
+        for i, j, k in placement_cells(b.block, b.yaw_quarter_turns, b.anchor).tolist()
+    }
+    for p, panel in enumerate(request.skin.panels):
+        missing = [tuple(c) for c in panel.cells if tuple(c) not in filled]
+        if missing:
+            raise BadTwinRequestError(
+                f"panel {p} covers cells no block fills: {missing}", f"skin.panels.{p}.cells"
+            )
+        inside = [c for c in volume_cells(panel).tolist() if tuple(c) in filled]
+        if inside:
+            raise BadTwinRequestError(
+                f"panel {p}'s plate lies inside the structure at {inside[0]}: its face is not "
+                "exposed",
+                f"skin.panels.{p}.face",
+            )
+
+
 def handle_build(request: BuildRequest, progress: ProgressFn) -> BuildReply:
     """Plan and simulate the build (``services.twin.build``); one solve at a time."""
     blocks = build_blocks(request)
+    _check_skin(request, blocks)
     progress("build", 0.05, f"{len(blocks)} blocks, {request.robots} robot(s)")
     with ROBOT_LOCK:
         result = build_structure(
             blocks,
             robots=request.robots,
             settings=BuildSettings(order=request.order, real_mode=request.real_mode),
+            skin=request.skin,
         )
     progress("build", 0.95, f"{result.placements_done} of {result.placements_planned} placed")
     per_block = [p.moves for p in result.placements if p.block is not None]
+    set_s = [-1.0] * (len(request.skin.panels) if request.skin else 0)
+    for p, t in result.panels_set:
+        set_s[p] = t
     return BuildReply(
         name=request.name,
         blocks=len(blocks),
@@ -346,6 +376,8 @@ def handle_build(request: BuildRequest, progress: ProgressFn) -> BuildReply:
             )
             for e in result.events
         ],
+        panels_set_s=set_s,
+        panels_late=[f"panel {p}: {why}" for p, why in result.panels_late],
     )
 
 

@@ -452,7 +452,7 @@ def choose_placement(
                 # The robot stands on the arrival stance again once the block is down, so the
                 # block must not land on its stripes or in their headroom (a variant that drops
                 # the block where the swinging foot stood would strand it: no walk home).
-                if not legal_stance(World(world.slabs | landed), cand):
+                if not legal_stance(world.with_slabs(landed), cand):
                     reject("stance: the block lands on the arrival stance's stripes")
                     continue
                 if walks >= s.max_walks:

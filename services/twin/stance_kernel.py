@@ -213,11 +213,12 @@ def _box_clear(
 
 @numba.njit(cache=True)
 def _cell(
-    cum: NDArray[np.int32], q: int, s_i: int, s_j: int, h0: int, i0: int, j0: int,
-    region: NDArray[np.int64],
+    cum: NDArray[np.int32], solid: NDArray[np.bool_], q: int, s_i: int, s_j: int, h0: int,
+    i0: int, j0: int, region: NDArray[np.int64],
 ) -> tuple[bool, bool]:  # fmt: skip
     """(free, support) of ``LegalityGrid._standable`` at flat index q: inside the region and
-    clear with a stance's headroom; a sole there supported (the ground at h = 0)."""
+    clear with a stance's headroom; a sole there supported by a solid slab (the ground at
+    h = 0)."""
     a = q // s_i
     rest = q - a * s_i
     b = rest // s_j
@@ -225,8 +226,8 @@ def _cell(
     i, j = a + i0, b + j0
     if h == 0:
         support = True
-    elif h > 0 and h < cum.shape[2]:
-        support = cum[a, b, h] > cum[a, b, h - 1]
+    elif h > 0 and h - 1 < solid.shape[2]:
+        support = solid[a, b, h - 1]
     else:
         support = False
     inside = region[0] <= i <= region[1] and region[2] <= j <= region[3] and 0 <= h <= region[4]
@@ -236,19 +237,20 @@ def _cell(
 
 @numba.njit(cache=True)
 def _foot_ok(
-    cum: NDArray[np.int32], p: int, yaw: int, left: NDArray[np.int64], s_i: int, s_j: int,
-    h0: int, i0: int, j0: int, size: int, region: NDArray[np.int64],
+    cum: NDArray[np.int32], solid: NDArray[np.bool_], p: int, yaw: int,
+    left: NDArray[np.int64], s_i: int, s_j: int, h0: int, i0: int, j0: int, size: int,
+    region: NDArray[np.int64],
 ) -> bool:  # fmt: skip
     """``LegalityGrid.foot_ok(yaw)[p]``: the stripe with index cell p in the region and legal
     (both cells free, one supported)."""
-    free, support = _cell(cum, p, s_i, s_j, h0, i0, j0, region)
+    free, support = _cell(cum, solid, p, s_i, s_j, h0, i0, j0, region)
     if not free:
         return False
     y = yaw % 4
     q = p + left[y, 0] * s_i + left[y, 1] * s_j
     if q < 0 or q >= size:
         return False
-    free2, support2 = _cell(cum, q, s_i, s_j, h0, i0, j0, region)
+    free2, support2 = _cell(cum, solid, q, s_i, s_j, h0, i0, j0, region)
     return free2 and (support or support2)
 
 
@@ -328,6 +330,7 @@ def _grown_i(a: NDArray[np.int64]) -> NDArray[np.int64]:
 @numba.njit(cache=True)
 def _astar(
     cum: NDArray[np.int32],
+    solid: NDArray[np.bool_],
     grid: NDArray[np.int64],
     region: NDArray[np.int64],
     geo_keys: NDArray[np.int64],
@@ -448,7 +451,8 @@ def _astar(
         h_planted = 0.25 * (abs(2 * pi + lx - gx) + abs(2 * pj + ly - gy)) + 0.25 * abs(ph - gh)
         for m in range(geo_starts[gid], geo_ends[gid]):
             p = pf + moves[m, _LI] * s_i + moves[m, _LJ] * s_j + moves[m, _LH]
-            if not _foot_ok(cum, p, moves[m, _LYAW], left, s_i, s_j, h0, i0, j0, size, region):
+            yaw = moves[m, _LYAW]
+            if not _foot_ok(cum, solid, p, yaw, left, s_i, s_j, h0, i0, j0, size, region):
                 continue
             p = pf + moves[m, _SI] * s_i + moves[m, _SJ] * s_j + moves[m, _FLOOR]
             if not _box_clear(cum, p, moves[m, _SNI], moves[m, _SNJ], SWING_CLEARANCE_HALF_VOXELS,
@@ -587,10 +591,11 @@ def search(
     carrying = grid.lift_half is not None
     carry = np.array([int(carrying), grid.lift_half or 0, grid.height_half], np.int64)
     cum = np.ascontiguousarray(grid.column_sums)
+    solid = np.ascontiguousarray(grid.solid_slabs)
     while True:
         keys, starts, ends, moves, costs = _REGISTRY.tables
         status, expanded, cost, rows = _astar(
-            cum, g, region, keys, starts, ends, moves, costs, _LEFT,
+            cum, solid, g, region, keys, starts, ends, moves, costs, _LEFT,
             goal_row, start_row, h_start, weight, wrong_facing, SWITCH_LEG.cost, _SWITCH_INDEX,
             carry, budget,
         )  # fmt: skip

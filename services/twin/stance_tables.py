@@ -167,7 +167,9 @@ class LegalityGrid:
     """Cells in the grid; K codes lie below 2 size."""
     _cum: NDArray[np.int32] = field(init=False, repr=False)
     """(n_i, n_j, n_slabs + 1) slabs filled below each height of each column, the grid's
-    columns, heights from 0."""
+    columns, heights from 0 (solid and blocked slabs alike: both obstruct)."""
+    _solid: NDArray[np.bool_] = field(init=False, repr=False)
+    """(n_i, n_j, n_slabs) the solid slabs, which carry a sole (``solid_slabs``)."""
     _standing: tuple[NDArray[np.bool_], NDArray[np.bool_], NDArray[np.bool_]] | None = field(
         init=False, repr=False
     )
@@ -195,6 +197,11 @@ class LegalityGrid:
         cum = np.zeros((n_i, n_j, occ.shape[2] + 1), np.int32)
         np.cumsum(occ, axis=2, out=cum[:, :, 1:])
         self._cum = cum
+        self._solid = (
+            self.world.occupancy(self.i0, self.j0, n_i, n_j, occ.shape[2], solid_only=True)
+            if self.world.blocked
+            else occ
+        )
         self._standing = None
         self._clears = {}
         self._tables = {}
@@ -205,6 +212,12 @@ class LegalityGrid:
         from 0; every table here derives from it (``services.twin.stance_kernel`` reads it
         directly)."""
         return self._cum
+
+    @property
+    def solid_slabs(self) -> NDArray[np.bool_]:
+        """(n_i, n_j, n_slabs): each grid column's solid slabs, the ones that carry a sole
+        (``World.is_filled``); ``column_sums`` counts blocked slabs too."""
+        return self._solid
 
     def shape(self) -> tuple[int, int, int]:
         """(n_i, n_j, n_h) of the grid."""
@@ -262,7 +275,7 @@ class LegalityGrid:
             n_h = self.stride_j
             hs = np.arange(self.h0, self.h0 + n_h)
             clear = self._clear(STANCE_HEADROOM_HALF_VOXELS)
-            filled = self._cum[:, :, 1:] > self._cum[:, :, :-1]
+            filled = self._solid
             support = np.zeros_like(clear)
             support[:, :, hs == 0] = True
             above = (hs > 0) & (hs - 1 < filled.shape[2])

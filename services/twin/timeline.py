@@ -94,3 +94,7 @@ class BuildResult:
     sim_s_per_placement: float = field(default=0.0)
     placements_planned: int = field(default=0)
     """Structure placements the sequence asks for: its blocks, a chain counting its members."""
+    panels_set: tuple[tuple[int, float], ...] = field(default=())
+    """Skin panels set in the world (index in the layout, simulated time), in the order set."""
+    panels_late: tuple[tuple[int, str], ...] = field(default=())
+    """Wall panels the build never reached (index, why): walled in, or their volume taken."""

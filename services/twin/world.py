@@ -21,6 +21,11 @@ Feet and stances (the modelling decisions, §2.2 and §4.4):
 * A stance is both feet, the heading (quarter turns, 0 = +x, 1 = +y, ...) and which gripper
   moves next (the parity).
 
+Two kinds of occupancy: *solid* slabs (blocks, climb plates) obstruct and carry a sole;
+*blocked* slabs obstruct but carry nothing: another robot's body, a stance barred by a search,
+a skin panel's plate (§5.2.3: a panel occupies volume on the faces the robot walks and reaches
+across; a foot cannot latch onto it).
+
 Pure module: no zenoh, no I/O.
 """
 
@@ -149,22 +154,27 @@ class Stance:
 class World:
     """Occupied half-voxel slabs of the lattice, with the queries legality needs.
 
-    ``slabs`` is the whole truth; ``_columns`` (each column's occupied slabs) is derived once.
+    ``slabs`` (solid: obstruct and carry a sole) and ``blocked`` (obstruct only, module
+    docstring) are the whole truth; ``_columns`` (each column's occupied slabs, both kinds)
+    and ``_solid`` (its solid ones) are derived once.
     """
 
     slabs: frozenset[Slab]
+    blocked: frozenset[Slab] = frozenset()
     _columns: Mapping[Column, frozenset[int]] = field(init=False, repr=False, compare=False)
+    _solid: Mapping[Column, frozenset[int]] = field(init=False, repr=False, compare=False)
     _memo: dict[tuple[int, ...], bool] = field(init=False, repr=False, compare=False)
     """Answers of stripe and box queries; the world never changes, so they stay true."""
 
     def __post_init__(self) -> None:
-        columns: dict[Column, set[int]] = {}
-        for i, j, s in self.slabs:
-            if s < 0:
-                raise ValueError(f"slab {(i, j, s)} lies below the ground plane")
-            columns.setdefault((i, j), set()).add(s)
-        object.__setattr__(self, "_columns", {c: frozenset(v) for c, v in columns.items()})
+        object.__setattr__(self, "_solid", _by_column(self.slabs))
+        both = _by_column(self.blocked | self.slabs) if self.blocked else self._solid
+        object.__setattr__(self, "_columns", both)
         object.__setattr__(self, "_memo", {})
+
+    def with_slabs(self, solid: Iterable[Slab] = (), blocked: Iterable[Slab] = ()) -> World:
+        """This world with more solid and blocked slabs."""
+        return World(self.slabs | frozenset(solid), self.blocked | frozenset(blocked))
 
     @classmethod
     def from_cells(
@@ -182,8 +192,9 @@ class World:
         return cls(frozenset((i, j, s) for (i, j), h in heights_half.items() for s in range(h)))
 
     def is_filled(self, i: int, j: int, s: int) -> bool:
-        """Whether slab s of column (i, j) is occupied; the ground (s < 0) always is."""
-        return s < 0 or s in self._columns.get((i, j), ())
+        """Whether slab s of column (i, j) is solid (carries what rests on it); the ground
+        (s < 0) always is."""
+        return s < 0 or s in self._solid.get((i, j), ())
 
     def is_free(self, cell: tuple[int, int, int]) -> bool:
         """Whether the full-voxel cell (i, j, k) is empty (both its slabs free)."""
@@ -204,8 +215,8 @@ class World:
         return self.is_filled(i, j, h - 1)
 
     def top_height_half(self, i: int, j: int) -> int:
-        """Height of the top walkable surface of column (i, j), half-voxels (0 on bare ground)."""
-        column = self._columns.get((i, j))
+        """Height of the top solid surface of column (i, j), half-voxels (0 on bare ground)."""
+        column = self._solid.get((i, j))
         return max(column) + 1 if column else 0
 
     def top_height(self, i: int, j: int) -> float:
@@ -215,9 +226,11 @@ class World:
 
     def surfaces_half(self, i: int, j: int) -> tuple[int, ...]:
         """Every height a sole could rest on over column (i, j): the ground if free, and the
-        top of each occupied run (under an overhang too), ascending."""
+        top of each solid run not capped by a blocked slab (under an overhang too),
+        ascending."""
+        solid = self._solid.get((i, j), frozenset())
         column = self._columns.get((i, j), frozenset())
-        tops = [s + 1 for s in column if s + 1 not in column]
+        tops = [s + 1 for s in solid if s + 1 not in column]
         if 0 not in column:
             tops.append(0)
         return tuple(sorted(tops))
@@ -248,12 +261,16 @@ class World:
             self._memo[key] = known
         return known
 
-    def occupancy(self, i0: int, j0: int, n_i: int, n_j: int, n_slabs: int) -> NDArray[np.bool_]:
+    def occupancy(
+        self, i0: int, j0: int, n_i: int, n_j: int, n_slabs: int, *, solid_only: bool = False
+    ) -> NDArray[np.bool_]:
         """Dense occupancy of columns i0 .. i0 + n_i - 1 by j0 .. j0 + n_j - 1, slabs 0 ..
-        n_slabs - 1: (n_i, n_j, n_slabs) bool, True where filled (for whole-region tables)."""
+        n_slabs - 1: (n_i, n_j, n_slabs) bool, True where occupied, or where solid with
+        ``solid_only`` (for whole-region tables)."""
         out = np.zeros((n_i, n_j, n_slabs), bool)
-        slabs = self._slab_array
-        if len(slabs):
+        for slabs in (self._slab_array,) if solid_only else (self._slab_array, self._blocked_array):
+            if not len(slabs):
+                continue
             i, j, s = slabs[:, 0] - i0, slabs[:, 1] - j0, slabs[:, 2]
             keep = (i >= 0) & (i < n_i) & (j >= 0) & (j < n_j) & (s < n_slabs)
             out[i[keep], j[keep], s[keep]] = True
@@ -262,16 +279,36 @@ class World:
     @functools.cached_property
     def _slab_array(self) -> NDArray[np.int64]:
         """``slabs`` as an (n, 3) int64 array of (i, j, s), built on first use."""
-        flat = itertools.chain.from_iterable(self.slabs)
-        return np.fromiter(flat, np.int64, 3 * len(self.slabs)).reshape(-1, 3)
+        return _as_array(self.slabs)
+
+    @functools.cached_property
+    def _blocked_array(self) -> NDArray[np.int64]:
+        """``blocked`` as an (n, 3) int64 array of (i, j, s), built on first use."""
+        return _as_array(self.blocked)
 
     def occupied_columns(self) -> frozenset[Column]:
-        """The columns holding any slab."""
+        """The columns holding any slab, solid or blocked."""
         return frozenset(self._columns)
 
     def max_height_half(self) -> int:
         """The highest top surface anywhere, half-voxels (0 for an empty world)."""
         return max((max(c) + 1 for c in self._columns.values()), default=0)
+
+
+def _by_column(slabs: Iterable[Slab]) -> dict[Column, frozenset[int]]:
+    """Each column's slabs; a slab below the ground plane is an error."""
+    columns: dict[Column, set[int]] = {}
+    for i, j, s in slabs:
+        if s < 0:
+            raise ValueError(f"slab {(i, j, s)} lies below the ground plane")
+        columns.setdefault((i, j), set()).add(s)
+    return {c: frozenset(v) for c, v in columns.items()}
+
+
+def _as_array(slabs: frozenset[Slab]) -> NDArray[np.int64]:
+    """Slabs as an (n, 3) int64 array of (i, j, s)."""
+    flat = itertools.chain.from_iterable(slabs)
+    return np.fromiter(flat, np.int64, 3 * len(slabs)).reshape(-1, 3)
 
 
 @dataclass(frozen=True, slots=True)

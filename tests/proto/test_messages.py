@@ -396,7 +396,17 @@ EXAMPLES: dict[type[Message], Message] = {
         walks_planned=1,
         seconds=0.01,
     ),
-    BuildRequest: BuildRequest(name="cube", cube_edge=4, robots=2, real_mode=True),
+    BuildRequest: BuildRequest(
+        name="cube",
+        cube_edge=4,
+        robots=2,
+        real_mode=True,
+        skin=SkinLayout(
+            panels=[
+                Panel(module="2x2", face="-y", cells=[(0, 0, 0), (1, 0, 0), (0, 0, 1), (1, 0, 1)])
+            ]
+        ),
+    ),
     RobotEvent: ROBOT_EVENT,
     BuildReply: BuildReply(
         name="cube",
@@ -412,6 +422,8 @@ EXAMPLES: dict[type[Message], Message] = {
         planning_wall_s=1.6,
         moves_per_block=[20] * 16,
         events=[ROBOT_EVENT],
+        panels_set_s=[540.0],
+        panels_late=[],
     ),
     FootState: FOOT,
     StanceState: STANCE,

@@ -40,7 +40,9 @@ SITE_CELLS = 7
 
 
 def random_world(rng: random.Random) -> World:
-    """Stacks of voxels with gaps and overhangs, and a few half blocks on top or floating."""
+    """Stacks of voxels with gaps and overhangs, a few half blocks on top or floating, and in
+    half the worlds a few blocked slabs (a robot's body, a skin panel: obstruct, carry nothing),
+    some inside the solid ones."""
     cells: set[tuple[int, int, int]] = set()
     for _ in range(rng.randint(0, 14)):
         i0, j0 = rng.randrange(SITE_CELLS - 1), rng.randrange(SITE_CELLS - 1)
@@ -56,7 +58,14 @@ def random_world(rng: random.Random) -> World:
         (rng.randrange(SITE_CELLS), rng.randrange(SITE_CELLS), rng.randrange(6))
         for _ in range(rng.randint(0, 4))
     }
-    return World.from_cells(cells, halves)
+    solid = World.from_cells(cells, halves)
+    if rng.random() < 0.5:
+        return solid
+    blocked = {
+        (rng.randrange(-1, SITE_CELLS + 1), rng.randrange(-1, SITE_CELLS + 1), rng.randrange(8))
+        for _ in range(rng.randint(1, 12))
+    }
+    return World(solid.slabs, frozenset(blocked))
 
 
 def random_foot(rng: random.Random, world: World, near: Foot | None = None) -> Foot:
@@ -65,7 +74,7 @@ def random_foot(rng: random.Random, world: World, near: Foot | None = None) -> F
         i, j = rng.randrange(-1, SITE_CELLS + 1), rng.randrange(-1, SITE_CELLS + 1)
     else:
         i, j = near.i + rng.randint(-2, 2), near.j + rng.randint(-2, 2)
-    h = rng.choice(world.surfaces_half(i, j))
+    h = rng.choice(world.surfaces_half(i, j) or (0,))  # a blocked ground has none
     if near is not None and rng.random() < 0.7:
         h = near.h + rng.randint(-MAX_SPLIT_HALF_VOXELS, MAX_SPLIT_HALF_VOXELS)
     return Foot(i, j, max(h, 0), rng.randrange(4))
@@ -197,12 +206,15 @@ def test_kernel_legality_reads_the_grid_tables() -> None:
         r = grid.region
         bounds = np.array([r.i_min, r.i_max, r.j_min, r.j_max, r.h_max], np.int64)
         cum = np.ascontiguousarray(grid.column_sums)
+        solid = np.ascontiguousarray(grid.solid_slabs)
         s_i, s_j, h0, size = grid.stride_i, grid.stride_j, grid.h0, grid.size
         n_i, n_j, n_half = rng.randint(1, 4), rng.randint(1, 4), rng.randint(0, 4)
         box = grid.box_clear(n_i, n_j, n_half)
         feet = [grid.foot_ok(yaw) for yaw in range(4)]
         for p in range(size):
             for yaw in range(4):
-                got = _foot_ok(cum, p, yaw, left, s_i, s_j, h0, grid.i0, grid.j0, size, bounds)
+                got = _foot_ok(
+                    cum, solid, p, yaw, left, s_i, s_j, h0, grid.i0, grid.j0, size, bounds
+                )
                 assert got == bool(feet[yaw][p]), (p, yaw)
             assert _box_clear(cum, p, n_i, n_j, n_half, s_i, s_j, h0, size) == bool(box[p]), p
