@@ -28,7 +28,8 @@ Each stage is a client of the bus and adds one section to ``report.html``:
    of each stage;
 10. skins (§5.2.3, Figure 5.10): the tiny house planned, clad in 2x2 and 2x1 panels laid for
     its build order by the planner's ``skin`` procedure, and analysed bare and clad, the
-    panels' weight on the blocks that carry them.
+    panels' weight on the blocks that carry them; the simple bench built by the twin bare and
+    clad, its robot walking around every panel (beside the bench's legs) once it is up.
 
 Later stages join here as they land, so the demo always shows the whole system as it is.
 """
@@ -80,10 +81,11 @@ from proto.client import Client, connect
 from proto.evolver import EVOLVE, SUPPORTS, EvolveRequest, SupportsRequest
 from proto.fleet import BUILD as FLEET_BUILD
 from proto.fleet import FleetBuildRequest, Pose, SceneStructure, VillageScene
-from proto.lattice import CELL_MASS_KG, SNAP_FIT_FRESH_N
+from proto.lattice import CELL_MASS_KG, HALF_VOXELS_PER_VOXEL, SNAP_FIT_FRESH_N
 from proto.messages import Empty
 from proto.planner import PATTERN, PLAN, SKIN, PatternRequest, PlanRequest, SkinRequest
 from proto.procedures import info
+from proto.skins import volume_cells
 from proto.stability import (
     ANALYSE,
     FE,
@@ -104,6 +106,7 @@ from proto.twin import (
     FootState,
     MacrosRequest,
     PathRequest,
+    RobotEvent,
     StanceState,
 )
 from proto.voxeliser import STRUCTURES, VOXELISE, VoxeliseReply, VoxeliseRequest
@@ -111,6 +114,7 @@ from services.bridge.emulator import Emulator
 from services.bridge.macros import MacroTable
 from services.fleet import cost
 from services.stability.examples import STAIR_BLOCK, STAIR_STEPS, staircase, staircase_robot
+from services.twin.world import STANCE_HEADROOM_HALF_VOXELS
 
 DEFAULT_STRUCTURE: Final[str] = "simple-bench"
 """The default benchmark structure: the smallest full benchmark of Table D.3."""
@@ -691,6 +695,9 @@ SKIN_STRUCTURE: Final[str] = "tiny-house-v1"
 """The structure clad like the Fab 26 tiny house (Figure 5.10)."""
 SKIN_FACES: Final[tuple[str, ...]] = ("+x", "-x", "+y", "-y", "+z")
 SKIN_T_SNAP_N: Final[tuple[float, ...]] = (40.0, 10.0)
+CLAD_BUILD_STRUCTURE: Final[str] = "simple-bench"
+"""The structure the twin builds bare and clad: one robot walks the ground beside its legs,
+where the wall panels go."""
 
 
 def skins_stage(client: Client, out: Path) -> dict[str, Any]:
@@ -733,8 +740,10 @@ def skins_stage(client: Client, out: Path) -> dict[str, Any]:
         tile_px=(640, 480),
     ).save(out / "skins.png", "PNG")
     steps = [s.kind for s in skin.steps]
+    twin = _clad_build(client)
     return {
         "skins": {
+            "twin": twin,
             "structure": SKIN_STRUCTURE,
             "voxels": len(cells),
             "blocks": len(plan.structure.blocks),
@@ -750,6 +759,58 @@ def skins_stage(client: Client, out: Path) -> dict[str, Any]:
             "plan_s": t_plan - t0,
             "skin_ms": (t_skin - t_plan) * 1e3,
         }
+    }
+
+
+def _clad_build(client: Client) -> dict[str, Any]:
+    """``CLAD_BUILD_STRUCTURE`` built by the twin bare and with its skin: placements, moves,
+    panels set and late, and the stances the bare build's robot took where a panel of the
+    clad build stood by then."""
+    name = CLAD_BUILD_STRUCTURE
+    voxels = client.call(VOXELISE, VoxeliseRequest(structure=name))
+    plan = client.run_job(
+        PLAN, PlanRequest(target=voxels.grid, name=name, strategy="search"), PLAN_JOB_TIMEOUT_S
+    )
+    skin = client.call(SKIN, SkinRequest(structure=plan.structure, faces=list(SKIN_FACES)))
+    blocks = plan.structure.blocks
+    bare = client.run_job(BUILD, BuildRequest(name=name, blocks=blocks), PLAN_JOB_TIMEOUT_S)
+    clad = client.run_job(
+        BUILD, BuildRequest(name=name, blocks=blocks, skin=skin.layout), PLAN_JOB_TIMEOUT_S
+    )
+    up = [
+        (t, {tuple(c) for c in volume_cells(p)})
+        for p, t in zip(skin.layout.panels, clad.panels_set_s, strict=True)
+        if t >= 0
+    ]
+
+    def in_panels(events: list[RobotEvent]) -> int:
+        return sum(
+            1
+            for e in events
+            if any(
+                (i, j, s // HALF_VOXELS_PER_VOXEL) in cells
+                for t, cells in up
+                if t <= e.time_s
+                for f in e.stance.feet
+                for i, j, _ in f.stripe_cells()
+                for s in range(f.h_half_voxels, f.h_half_voxels + STANCE_HEADROOM_HALF_VOXELS)
+            )
+        )
+
+    late: dict[str, int] = {}
+    for line in clad.panels_late:
+        why = line.split(": ", 1)[1].split(":")[0]
+        late[why] = late.get(why, 0) + 1
+    return {
+        "structure": name,
+        "panels": len(skin.layout.panels),
+        "set_in_build": sum(0 <= t < clad.sim_time_s for t in clad.panels_set_s),
+        "set_after": sum(t >= clad.sim_time_s for t in clad.panels_set_s),
+        "late": late,
+        "placed": [bare.placements_done, clad.placements_done],
+        "planned": clad.placements_planned,
+        "moves": [bare.total_moves, clad.total_moves],
+        "stances_in_panels": [in_panels(bare.events), in_panels(clad.events)],
     }
 
 
@@ -1213,8 +1274,23 @@ def _skins_html(sk: dict[str, Any]) -> str:
         f"from ({sk['interleaved']} runs of panels between blocks). The panels weigh "
         f"{sk['panel_kg']:.1f} kg on {sk['voxel_kg']:.1f} kg of voxels (12 mm plywood, cut to "
         "half its area: an assumed 3.6 kg/m^2); the force balance, their weight as point loads "
-        f"on the cells that carry them, fails {verdicts} blocks. Not yet: the twin's collision "
-        "and stance checks do not see the panels.</p><img src='skins.png' width='960'>"
+        f"on the cells that carry them, fails {verdicts} blocks.</p>"
+        "<img src='skins.png' width='960'>" + _clad_build_html(sk["twin"])
+    )
+
+
+def _clad_build_html(tw: dict[str, Any]) -> str:
+    late = ", ".join(f"{n} {html.escape(why)}" for why, n in tw["late"].items()) or "none"
+    return (
+        f"<p>The twin sees the panels: {html.escape(tw['structure'])} built by one robot "
+        f"bare and clad ({tw['panels']} panels). A wall panel is set once its cells stand "
+        "and its plate's cell is free, and from then on it is an obstacle nothing stands on "
+        f"(the twin has no panel gesture, so panels cost no robot time): {tw['set_in_build']} "
+        f"set during the build, {tw['set_after']} top skins after the last block; not reached: "
+        f"{late}. Placed bare / clad: {tw['placed'][0]} / {tw['placed'][1]} of {tw['planned']}; "
+        f"moves {tw['moves'][0]} / {tw['moves'][1]}. Stances taken inside a panel that stood "
+        f"by then: {tw['stances_in_panels'][0]} bare (where the panels go), "
+        f"{tw['stances_in_panels'][1]} clad.</p>"
     )
 
 
@@ -1353,6 +1429,9 @@ def summary_text(summary: dict[str, Any]) -> str:
         f"{sk['modules']['2x1']} 2x1), {sk['bare']} bare faces, {sk['panel_kg']:.1f} kg; "
         "failing bare/clad "
         + ", ".join(f"{v['t_snap_n']:g} N {v['bare']}/{v['clad']}" for v in sk["verdicts"])
+        + f"; twin {sk['twin']['structure']} clad: {sk['twin']['set_in_build']} panels set in "
+        f"the build, stances inside panels bare/clad {sk['twin']['stances_in_panels'][0]}/"
+        f"{sk['twin']['stances_in_panels'][1]}"
     )
     st = summary["studio"]
     lines.append(
