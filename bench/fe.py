@@ -38,6 +38,9 @@ structures the planner builds, far cheaper to factorise than a cube of the same 
 
 REFINE_STUDY: Final[tuple[int, ...]] = (1, 2, 3, 4)
 
+THESIS_ROBOT_PEAK_MM: Final[float] = 0.413
+"""The thesis's FE peak displacement with the robot on the top step (Figure 3.2: 0.0413 cm)."""
+
 
 def cube(side: int) -> list[Block]:
     grid = np.stack(np.meshgrid(*[np.arange(side)] * 3, indexing="ij"), -1)
@@ -81,10 +84,12 @@ def solve_times(max_cells: int, repeats: int) -> None:
 def staircase_verdicts() -> None:
     print("Staircase (Figure 3.2), FE at refine = 1 beside the force balance:")
     print(
-        f"{'state':<14}{'FE max mm':>10}{'at (m)':>22}{'peak vM MPa':>13}{'bearing MPa':>13}"
-        f"{'FE verdict':>16}{'balance':>10}  failing"
+        f"{'state':<14}{'FE max mm':>10}{'mm/joint':>9}{'at (m)':>22}{'peak vM MPa':>13}"
+        f"{'bearing MPa':>13}{'FE verdict':>16}{'balance':>10}  failing"
     )
     blocks = staircase()
+    joints = len(blocks)  # the ground interface and one corner interface per step above it
+    peaks_mm: dict[str, float] = {}
     stances: tuple[tuple[str, list[RobotStance]], ...] = (
         ("bare", []),
         ("robot on top", [staircase_robot()]),
@@ -96,8 +101,9 @@ def staircase_verdicts() -> None:
         failing = ", ".join(f"{v.block_id} {v.status}" for v in balance.failing) or "-"
         at = "(" + ", ".join(f"{c:.3f}" for c in fe.max_displacement_at_m) + ")"
         verdict = "within bearing" if fe.within_bearing else "over bearing"
+        peaks_mm[name] = fe.max_displacement_m * 1e3
         print(
-            f"{name:<14}{fe.max_displacement_m * 1e3:>10.3f}{at:>22}"
+            f"{name:<14}{peaks_mm[name]:>10.3f}{peaks_mm[name] / joints:>9.3f}{at:>22}"
             f"{fe.peak_von_mises_pa / 1e6:>13.4f}{fe.bearing_strength_pa / 1e6:>13.2f}"
             f"{verdict:>16}{f'{held}/{len(balance.blocks)}':>10}  {failing}"
         )
@@ -110,9 +116,12 @@ def staircase_verdicts() -> None:
             f"{refine:>6}{fe.n_elements:>10}{fe.max_displacement_m * 1e3:>11.3f}"
             f"{fe.peak_von_mises_pa / 1e6:>13.4f}{fe.solve_s:>9.3f}"
         )
+    robot_mm = peaks_mm["robot on top"]
     print(
-        "\nThesis, Figure 3.2: peak 0.0413 cm (0.413 mm) with the robot; force balance "
-        "four of six blocks unstable."
+        "\nThesis, Figure 3.2: peak 0.0413 cm (0.413 mm) with the robot, 'a fraction of a "
+        "millimeter per joint'; force balance four of six blocks unstable. Ours with the "
+        f"robot: {robot_mm:.3f} mm, {robot_mm / THESIS_ROBOT_PEAK_MM:.1f}x the thesis's peak "
+        f"({robot_mm / joints:.2f} mm per joint over {joints} joints)."
     )
 
 
