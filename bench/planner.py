@@ -13,6 +13,12 @@ does (§3.3.4's warm-start curriculum); ``--no-warm-start`` trains every patch f
     .venv/bin/python bench/planner.py --strategy search
     .venv/bin/python bench/planner.py --structures cantilever-half simple-bench --seeds 0
     .venv/bin/python bench/planner.py --throughput-only    # env steps/s in training, per seed
+    .venv/bin/python bench/planner.py --strategy rl --concurrent  # the suite's plans at once
+
+By default the structures are planned one after another, each plan's patches spread over the
+workers; ``--concurrent`` plans all of a seed's structures at once on the same workers (as a
+planner service does when eight plan jobs arrive together), so no worker waits behind
+another structure's largest patch. Patches of a plan are queued largest first.
 
 The thesis's figures (Apple M2, 8 cores): suite 12.8 min over 32 patches, cantilever 3.7 s,
 median patch 1,024 steps / 5.2 s, median 5 legal placements per step, p90 <= 18.
@@ -21,14 +27,18 @@ median patch 1,024 steps / 5.2 s, median 5 legal placements per step, p90 <= 18.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import statistics
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -94,6 +104,26 @@ def judge(
     return report.stable, tuple(v.block_id for v in report.blocks if v.status != "stable")
 
 
+_FORCE_BALANCE = threading.Lock()
+"""One force balance at a time in this process: concurrent plans certify in turn."""
+
+print_lock = threading.Lock()
+
+
+def locked_oracle(
+    blocks: Sequence[tuple[str, NDArray[np.int64]]], stances: Sequence[Sequence[Stance]]
+) -> CertifyOutcome:
+    with _FORCE_BALANCE:
+        return oracle(blocks, stances)
+
+
+def locked_judge(
+    blocks: Sequence[tuple[str, NDArray[np.int64]]], stances: Sequence[Stance]
+) -> tuple[bool, tuple[str, ...]]:
+    with _FORCE_BALANCE:
+        return judge(blocks, stances)
+
+
 def mask_cost_us(name: str, cells: NDArray[np.int64]) -> list[float]:
     """Microseconds of one full mask evaluation at every step of each patch's search build."""
     out: list[float] = []
@@ -112,7 +142,9 @@ def mask_cost_us(name: str, cells: NDArray[np.int64]) -> list[float]:
     return out
 
 
-def row(name: str, strategy: str, seed: int | None, out: PlanOutcome, wall_s: float) -> dict:
+def row(
+    name: str, strategy: str, seed: int | None, out: PlanOutcome, wall_s: float
+) -> dict[str, Any]:
     dec = out.decomposition
     unique = [out.plans[u] for u in dec.unique_ids if u in out.plans]
     counts = out.legal_counts()
@@ -150,7 +182,7 @@ def row(name: str, strategy: str, seed: int | None, out: PlanOutcome, wall_s: fl
     }
 
 
-def print_table(rows: list[dict]) -> None:
+def print_table(rows: list[dict[str, Any]]) -> None:
     head = (
         f"{'structure':16} {'strat':6} {'seed':>4} {'vox':>5} {'win':>3} {'patch':>5} {'uniq':>4} "
         f"{'on_tgt':>6} {'leg50':>5} {'leg90':>5} {'steps':>6} {'train_s':>7} {'wall_s':>7} "
@@ -167,6 +199,25 @@ def print_table(rows: list[dict]) -> None:
             f"{r['unstable_voxels']:>4} {'yes' if r['buildable'] else 'NO':>3} {r['blocks']:>6} "
             f"{r['stagger_fraction']:>5.2f}"
         )
+
+
+def plan_one(
+    name: str,
+    *,
+    cells: dict[str, NDArray[np.int64]],
+    strategy: str,
+    seed: int | None,
+    settings: PlanSettings,
+    executor: LocalExecutor,
+) -> dict[str, Any]:
+    """Plan one structure of the suite and print its row as soon as it is done."""
+    t0 = time.perf_counter()
+    out = plan_target(cells[name], settings, executor, locked_oracle, judge=locked_judge)
+    r = row(name, strategy, seed, out, time.perf_counter() - t0)
+    with print_lock:
+        print_table([r])
+        sys.stdout.flush()
+    return r
 
 
 def main() -> int:
@@ -190,6 +241,12 @@ def main() -> int:
         "as the plan job does, §3.3.4 and §3.4.2)",
     )
     parser.add_argument(
+        "--concurrent",
+        action="store_true",
+        help="plan every structure of a seed at once on the shared workers (the suite's wall "
+        "is then the time until the last one is planned)",
+    )
+    parser.add_argument(
         "--throughput-only",
         action="store_true",
         help="print only the training throughput on the field notes' box (one run per seed)",
@@ -200,7 +257,7 @@ def main() -> int:
         throughput(args.seeds)
         return 0
     cells = {n: cells_of(n) for n in args.structures}
-    rows: list[dict] = []
+    rows: list[dict[str, Any]] = []
     strategies = ["search", "rl"] if args.strategy == "both" else [args.strategy]
     with (
         LocalExecutor(args.workers) as executor,
@@ -216,23 +273,34 @@ def main() -> int:
             seeds: list[int | None] = list(args.seeds) if strategy == "rl" else [None]
             for seed in seeds:
                 t_suite = time.perf_counter()
-                for name in args.structures:
-                    settings = PlanSettings(
-                        strategy=strategy,  # type: ignore[arg-type]
-                        seed=seed or 0,
-                        train=TrainSettings(time_limit_s=args.patch_time_limit),
-                        warm_start=warm if strategy == "rl" else None,
-                    )
-                    t0 = time.perf_counter()
-                    out = plan_target(cells[name], settings, executor, oracle, judge=judge)
-                    rows.append(row(name, strategy, seed, out, time.perf_counter() - t0))
-                    print_table(rows[-1:])
-                    sys.stdout.flush()
+                settings = PlanSettings(
+                    strategy=strategy,  # type: ignore[arg-type]
+                    seed=seed or 0,
+                    train=TrainSettings(time_limit_s=args.patch_time_limit),
+                    warm_start=warm if strategy == "rl" else None,
+                )
+
+                run = functools.partial(
+                    plan_one, cells=cells, strategy=strategy, seed=seed, settings=settings,
+                    executor=executor,
+                )  # fmt: skip
+                if args.concurrent:
+                    with ThreadPoolExecutor(len(args.structures)) as plans:
+                        rows += list(plans.map(run, args.structures))
+                else:
+                    rows += [run(name) for name in args.structures]
                 suite_s = time.perf_counter() - t_suite
                 rows.append(
-                    {"structure": "SUITE", "strategy": strategy, "seed": seed, "suite_s": suite_s}
+                    {
+                        "structure": "SUITE",
+                        "strategy": strategy,
+                        "seed": seed,
+                        "suite_s": suite_s,
+                        "concurrent": args.concurrent,
+                    }
                 )
-                print(f"-- suite total, {strategy}, seed {seed}: {suite_s:.1f} s wall\n")
+                how = "structures at once" if args.concurrent else "one structure after another"
+                print(f"-- suite total, {strategy}, seed {seed}: {suite_s:.1f} s wall ({how})\n")
     body = [r for r in rows if r["structure"] != "SUITE"]
     print("\n== all runs")
     print_table(body)

@@ -137,6 +137,9 @@ def _tasks(dec: Decomposition, settings: PlanSettings) -> list[PatchTask]:
                 warm_start=settings.warm_start,
             )
         )
+    # Longest first (by voxels to place, the cost's proxy, Fig. 6.4): a pool then ends on
+    # the small patches rather than leaving its other workers idle behind one large one.
+    tasks.sort(key=lambda t: -int(np.count_nonzero(t.required)))
     return tasks
 
 
