@@ -6,8 +6,11 @@ twin's ``cycle`` handler in this process (the service's code path without the bu
 placements, climb plates, moves, moves per cell, simulated build time in Fig. 6.8's three modes
 (sequential ideal, sequential with step-on, the fleet in parallel), the step-on overhead (the
 thesis: 26-37 % at two robots, 10 % at four on the voxel cart), conflicts deferred, and the
-wall seconds the simulation took. The village row lays several structures out side by side
-and compares its parallel time with the slowest of them built alone.
+wall seconds the simulation took, and under it the climb columns' material (Fig. 5.3d's
+pre-placed pedestals, the climb plates and their cells, the blocks a dragged column made
+support). The village row lays several structures out side by side and compares its parallel
+time with the slowest of them built alone. ``--drag`` adds, under each row, the same structure
+with robot 0's column dragged into it by its own depth (§5.1.2's supports inside structures).
 
     .venv/bin/python bench/fleet.py                              # the default rows
     .venv/bin/python bench/fleet.py --rows simple-bench:2 voxel-cart:4
@@ -15,6 +18,8 @@ and compares its parallel time with the slowest of them built alone.
     .venv/bin/python bench/fleet.py --cube-village 20   # a cube village, placements per wall s
     .venv/bin/python bench/fleet.py --rows --village --cube-village 625  # only the cube village
     .venv/bin/python bench/fleet.py --check-stances     # every stance checked, as the service does
+    .venv/bin/python bench/fleet.py --column plates     # the twin's 2x2 pad instead of Fig. 5.3d's
+    .venv/bin/python bench/fleet.py --drag              # and robot 0's column dragged inside
 
 The thesis's target: a 10,000-placement village simulates in under 5 minutes of wall clock.
 """
@@ -33,10 +38,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench.planner import cells_of, judge, oracle
 from deploy.plots import throughput_plot
-from proto.fleet import Pose, SceneStructure, VillageScene
+from proto.fleet import ClimbColumnKind, ColumnPlacement, Pose, SceneStructure, VillageScene
 from proto.messages import BlockPlacement
 from proto.stability import SolveSettings
 from services.fleet import cost
+from services.fleet.column import column_width
+from services.fleet.partition import PAD_CELLS, stock_stripes
 from services.fleet.scene import Layout, block_cells, merge_scene
 from services.fleet.simulate import FleetResult, StanceJudge, simulate
 from services.fleet.stances import stability_service_judge
@@ -71,11 +78,29 @@ def planned_blocks(name: str) -> tuple[list[BlockPlacement], float]:
     return blocks, out.coverage
 
 
+def dragged_column(
+    blocks: Sequence[BlockPlacement], robots: int, kind: ClimbColumnKind
+) -> ColumnPlacement:
+    """Robot 0's column moved from its stock stripe into the structure by its own depth."""
+    s = stock_stripes(blocks, robots, width=column_width(kind))[0]
+    step = {
+        "-x": (PAD_CELLS, 0),
+        "+x": (-PAD_CELLS, 0),
+        "-y": (0, PAD_CELLS),
+        "+y": (0, -PAD_CELLS),
+    }
+    di, dj = step[s.face]
+    return ColumnPlacement(robot=0, origin_cells=(s.pad_i + di, s.pad_j + dj), face=s.face)
+
+
 def scene_of(
-    entries: Sequence[tuple[str, list[BlockPlacement], int]], copies: int | Sequence[int]
+    entries: Sequence[tuple[str, list[BlockPlacement], int]],
+    copies: int | Sequence[int],
+    kind: ClimbColumnKind = "pedestal",
+    drag: bool = False,
 ) -> Layout:
     """Structures side by side along +x (each ``copies`` times, or entry n ``copies[n]``
-    times), GAP_CELLS apart."""
+    times), GAP_CELLS apart, their columns of ``kind``, robot 0's dragged inside if ``drag``."""
     structures: list[SceneStructure] = []
     x = 0
     counts = [copies] * len(entries) if isinstance(copies, int) else list(copies)
@@ -86,9 +111,12 @@ def scene_of(
         for _ in range(n_copies):
             poses.append(Pose(offset_cells=(x, 0)))
             x += width + GAP_CELLS
-        structures.append(
-            SceneStructure(id=name[:32], name=name, blocks=blocks, robots=robots, poses=poses)
-        )
+        columns = [dragged_column(blocks, robots, kind)] if drag else []
+        entry = SceneStructure(
+            id=name[:32], name=name, blocks=blocks, robots=robots, poses=poses,
+            climb_column=kind, columns=columns,
+        )  # fmt: skip
+        structures.append(entry)
     return merge_scene(VillageScene(name="bench", structures=structures))
 
 
@@ -132,6 +160,14 @@ def row(label: str, layout: Layout, robots: int, judge: StanceJudge | None) -> t
     rides = sum(s.elevator_half_steps for s in parallel.structures)
     waits = sum(s.elevator_wait_s for s in parallel.structures)
     print(f"{'':<28} elevators: {rides} half-voxel steps, {waits:.0f} s of cycles waiting")
+    preplaced = [b for s in parallel.structures for b in s.preplaced]
+    plate_cells = sum(len(e.cells) for e in parallel.events if e.kind == "support")
+    reclassified = sum(len(s.reclassified) for s in parallel.structures)
+    print(
+        f"{'':<28} columns: {len(preplaced)} pedestals pre-placed "
+        f"({sum(len(block_cells(b)) for b in preplaced)} cells), {plates} climb plates "
+        f"({plate_cells} cells), {reclassified} blocks reclassified as support"
+    )
     failed = [f for s in parallel.structures for f in s.failed]
     if failed:
         print(f"{'':<28} {len(failed)} unplaced, e.g. block {failed[0][0]}: {failed[0][2]}")
@@ -217,8 +253,17 @@ def main() -> int:
         "--check-stances", action="store_true",
         help="check every stance with the stability handlers, as the fleet service does",
     )  # fmt: skip
+    ap.add_argument(
+        "--column", choices=["pedestal", "plates"], default="pedestal",
+        help="climb columns: Fig. 5.3d's pedestal and 2x4x1 plates, or the twin's 2x2 pad",
+    )  # fmt: skip
+    ap.add_argument(
+        "--drag", action="store_true",
+        help="add, under each row, the structure with robot 0's column dragged inside it",
+    )  # fmt: skip
     ap.add_argument("--out", type=Path, default=Path("out/fleet"), help="figure folder")
     args = ap.parse_args()
+    kind: ClimbColumnKind = args.column
     judge = stability_in_process() if args.check_stances else None
     totals = [0, 0]
     cache: dict[str, list[BlockPlacement]] = {}
@@ -236,17 +281,18 @@ def main() -> int:
     print("== fleet builds (Fig. 6.8's three modes; simulated time, 9.0 s per move)")
     header()
     for name, robots in parse(args.rows):
-        moves, cells = row(
-            f"{name} ({robots})", scene_of([(name, blocks(name), robots)], 1), robots, judge
-        )
+        entry = (name, blocks(name), robots)
+        moves, cells = row(f"{name} ({robots})", scene_of([entry], 1, kind), robots, judge)
         totals[0] += moves
         totals[1] += cells
+        if args.drag:
+            row(f"{name} ({robots}) dragged", scene_of([entry], 1, kind, True), robots, judge)
     if args.village:
         entries = [(n, blocks(n), r) for n, r in parse(args.village)]
-        layout = scene_of(entries, args.copies)
+        layout = scene_of(entries, args.copies, kind)
         label = f"village ({len(layout.structures)} structures)"
         row(label, layout, 0, judge)
-        alone = [run(scene_of([e], 1), False, False, judge).sim_time_s for e in entries]
+        alone = [run(scene_of([e], 1, kind), False, False, judge).sim_time_s for e in entries]
         village = run(layout, False, False, judge)
         print(
             f"  village in parallel {hms(village.sim_time_s)} against the slowest structure "

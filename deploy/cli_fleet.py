@@ -22,6 +22,7 @@ from deploy.cli_voxel import voxelise_request
 from proto.fleet import (
     BUILD,
     SCENE,
+    ColumnPlacement,
     FleetBuildRequest,
     Pose,
     SceneRequest,
@@ -43,8 +44,34 @@ def read_scene(path: Path) -> VillageScene:
         raise CliError(f"{path} is not a village scene: {exc}".splitlines()[0]) from exc
 
 
+FACES = ("-x", "+x", "-y", "+y")
+
+
+def _columns(values: list[str]) -> list[ColumnPlacement]:
+    """``--column-at ROBOT=I,J[,FACE]``: a robot's climb column placed by hand (it may stand in
+    the structure: the blocks it overlaps become its support, §5.1.2)."""
+    out: list[ColumnPlacement] = []
+    for v in values:
+        robot, _, where = v.partition("=")
+        parts = where.split(",")
+        try:
+            face = parts[2] if len(parts) > 2 else "-x"
+            if len(parts) not in (2, 3) or face not in FACES:
+                raise ValueError(v)
+            out.append(
+                ColumnPlacement(
+                    robot=int(robot), origin_cells=(int(parts[0]), int(parts[1])), face=face
+                )
+            )
+        except ValueError as exc:
+            raise CliError(f"--column-at wants ROBOT=I,J[,FACE] (FACE one of "
+                           f"{', '.join(FACES)}), not {v!r}") from exc  # fmt: skip
+    return out
+
+
 def planned_scene(client: Any, args: argparse.Namespace) -> VillageScene:
-    """TARGET voxelised and planned (the search), then laid out ``--copies`` times in a row."""
+    """TARGET voxelised and planned (the search), then laid out ``--copies`` times in a row,
+    its climb columns of ``--column``'s kind, placed by ``--column-at`` where it says."""
     voxels = client.call(VOXELISE, voxelise_request(args.target, None, None, None))
     name = Path(args.target).stem
     plan = client.run_job(
@@ -59,6 +86,8 @@ def planned_scene(client: Any, args: argparse.Namespace) -> VillageScene:
         robots=args.robots,
         real_mode=args.real_mode,
         poses=poses,
+        climb_column=args.column,
+        columns=_columns(args.column_at),
     )
     return VillageScene(name=name, structures=[entry])
 
@@ -89,6 +118,8 @@ def _drops(values: list[str], flag: str = "--drop") -> dict[str, float]:
 def cmd_build(args: argparse.Namespace) -> None:
     if (args.file is None) == (args.target is None):
         raise CliError("give a scene FILE or --structure TARGET")
+    if args.file is not None and (args.column_at or args.column != "pedestal"):
+        raise CliError("a scene FILE sets its columns itself (climb_column, columns)")
     with site_client(args) as client:
         scene = read_scene(args.file) if args.file is not None else planned_scene(client, args)
         request = FleetBuildRequest(
@@ -107,7 +138,8 @@ def cmd_build(args: argparse.Namespace) -> None:
     for s in reply.structures:
         human += (
             f"\n  {s.copy_id}: {s.placed} of {s.placements_planned} placed, {s.supports} climb "
-            f"plates, {s.moves} moves, done at {s.finish_s / 60.0:.1f} min"
+            f"plates, {len(s.preplaced)} pre-placed pedestals, {len(s.reclassified)} blocks "
+            f"made support, {s.moves} moves, done at {s.finish_s / 60.0:.1f} min"
         )
         human += "".join(f"\n    failed: {f}" for f in s.failed[:5])
     emit_build(args, reply, human, "fleet")
@@ -144,6 +176,17 @@ def add_commands(subs: Any) -> None:
     q.add_argument("--robots", type=int, default=2, help="robots per structure (--structure)")
     q.add_argument("--copies", type=int, default=1, help="copies in a row (--structure)")
     q.add_argument("--real-mode", action="store_true", help="step back onto each placed block")
+    q.add_argument(
+        "--column", choices=["pedestal", "plates"], default="pedestal",
+        help="climb columns (--structure): Fig. 5.3d's pre-placed 2x4x2 pedestal and 2x4x1 "
+        "plates, or the twin's 2x2 pad",
+    )  # fmt: skip
+    q.add_argument(
+        "--column-at", action="append", default=[], metavar="ROBOT=I,J[,FACE]",
+        help="place a robot's column by hand (--structure; its footprint's minimum corner in "
+        "the structure's cells, the face it stands against); inside the structure, the blocks "
+        "it overlaps become its support",
+    )  # fmt: skip
     q.add_argument("--drop", action="append", default=[], help="ROBOT=SECONDS: a drop-out")
     q.add_argument(
         "--stall", action="append", default=[],

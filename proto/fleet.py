@@ -9,7 +9,9 @@ analyzer certified is by construction the structure the robots build.
 A **village scene** is the v2 import schema of §5.1.3: a ``structures`` list, each entry with
 its blocks, name and fleet, placed on the lattice by one or more poses (a translation on the
 ground plane and a yaw in quarter turns; two poses duplicate the structure). Robots are
-namespaced ``structureId:robot``.
+namespaced ``structureId:robot``. Each structure's robots climb a column of Figure 5.3d's kind
+(a pre-placed 2x4x2 pedestal raised by 2x4x1 climb plates) or the twin's own 2x2 pad; a robot's
+column may be placed anywhere, into the structure too (§5.1.2, ``services.fleet.column``).
 """
 
 from __future__ import annotations
@@ -29,6 +31,14 @@ SCENE_SCHEMA: Final[int] = 2
 
 SupportMode = Literal["none", "columns", "tree"]
 """The supports the analyzer added (§3.2.1): none, simple columns or a tree."""
+
+ClimbColumnKind = Literal["pedestal", "plates"]
+"""A structure's climb columns: "pedestal", Figure 5.3d's (a pre-placed 2x4x2 pedestal flush
+against the face, 2x4x1 climb plates); "plates", the twin's own (a 2x2 pad from the ground,
+2x2 climb plates)."""
+
+FaceName = Literal["-x", "+x", "-y", "+y"]
+"""A face of a structure's footprint."""
 
 
 class Handoff(Message):
@@ -66,9 +76,24 @@ class Feed(Message):
     capacity: int = Field(default=1, ge=1, le=16)
 
 
+class ColumnPlacement(Message):
+    """Where one robot's climb column stands, in the structure's own frame (the blocks'
+    frame, before the poses turn and move it): the minimum corner (i, j) of its footprint and
+    the face it stands against, which way the robot faces (towards the structure: from the -x
+    face towards +x). The footprint is two cells deep from that face and as wide along it as
+    the column kind makes it (4 for the pedestal, 2 for the pad). It may overlap the
+    structure: the blocks it overlaps are reclassified as support (§5.1.2)."""
+
+    robot: int = Field(ge=0, le=15)
+    origin_cells: tuple[int, int]
+    face: FaceName = "-x"
+
+
 class SceneStructure(Message):
     """One entry of a scene's ``structures``: its blocks (in build order, anchored at the
-    ground, k = 0), name, fleet size, shared feed points and poses (one per copy)."""
+    ground, k = 0), name, fleet size, shared feed points, poses (one per copy), the kind of
+    its climb columns and the columns given by hand (the others stand at their stock
+    stripes)."""
 
     id: str = Field(min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_-]+$")
     name: str = Field(min_length=1, max_length=64)
@@ -77,6 +102,8 @@ class SceneStructure(Message):
     real_mode: bool = False
     feeds: list[Feed] = Field(default_factory=list, max_length=16)
     poses: list[Pose] = Field(default_factory=lambda: [Pose()], min_length=1, max_length=64)
+    climb_column: ClimbColumnKind = "pedestal"
+    columns: list[ColumnPlacement] = Field(default_factory=list, max_length=16)
 
 
 class VillageScene(Message):
@@ -181,6 +208,11 @@ class StructureBuild(Message):
     """Half-voxel steps its robots' elevators rode, up and down (Figure 5.4)."""
     elevator_wait_s: float = 0.0
     """Time its cycles waited for their block to come up the climb column."""
+    preplaced: list[BlockPlacement] = Field(default_factory=list)
+    """Support standing from t = 0, placed by no robot: each column's pedestal (Fig. 5.3d)."""
+    reclassified: list[int] = Field(default_factory=list)
+    """Blocks (indices into the structure's blocks) a climb column dragged into the structure
+    made support: placed as climb steps, still counted once in ``placed``."""
 
 
 class FleetBuildReply(Message):

@@ -103,6 +103,8 @@ def reply_of(layout: Layout, result: FleetResult) -> FleetBuildReply:
                 finish_s=s.finish_s,
                 elevator_half_steps=s.elevator_half_steps,
                 elevator_wait_s=s.elevator_wait_s,
+                preplaced=list(s.preplaced),
+                reclassified=sorted(s.reclassified),
                 failed=[
                     f"{'climb plate' if b is None else f'block {b}'} ({r}): {why}"
                     for b, r, why in s.failed

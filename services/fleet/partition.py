@@ -3,7 +3,10 @@
 **Stock stripes.** A structure's robots draw from stock stripes around its footprint: the
 front/back pair first (the -x and +x faces), then the left/right bands (-y, +y), then a second
 stripe on each face and so on, the stripes of one face spread evenly along it. A stripe is the
-2x2 pad a robot stands on to pick up (Fig. 5.3d's pedestal and column), flush against the face.
+footprint of the climb column a robot stands on to pick up, flush against the face: two cells
+deep and ``width`` cells along the face (Fig. 5.3d's 2x4 pedestal and column, or the twin's own
+2x2 pad; ``services.fleet.column``). A stripe may also be given (a column dragged anywhere,
+into the structure too, §5.1.2).
 
 **Partition.** Every block goes to the robot of the nearest stripe: the plan distance, in
 cells, from the block's footprint centre to the stripe's pad centre (ties to the lower robot
@@ -21,7 +24,7 @@ Pure module: no zenoh, no I/O.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Final, Literal
 
@@ -37,7 +40,11 @@ FACE_ORDER: Final[tuple[Face, ...]] = ("-x", "+x", "-y", "+y")
 """The order stripes are handed out: the front/back pair, then the left/right bands."""
 
 PAD_CELLS: Final[int] = 2
-"""A stock pad is 2x2 cells, two deep from the face (Fig. 5.3d)."""
+"""A climb column is two cells deep from the face (Fig. 5.3d), and the twin's stock pad 2x2."""
+
+COLUMN_WIDTH_CELLS: Final[Mapping[str, int]] = {"pedestal": 4, "plates": PAD_CELLS}
+"""A climb column's extent along its face by kind: Fig. 5.3d's 2x4 pedestal and plates, the
+twin's 2x2 pad (``services.fleet.column``)."""
 
 CLIMB_REACH_CELLS: Final[int] = 2
 """How far from its pad (plan cells) the structure a robot stands on to drop a climb plate
@@ -48,17 +55,32 @@ Column = tuple[int, int]
 
 @dataclass(frozen=True)
 class Stripe:
-    """A robot's stock stripe: the face it stands against and its pad's minimum corner."""
+    """A robot's stock stripe: the face it stands against (the robot faces away from it,
+    towards the structure) and its column's minimum corner; ``width`` cells along the face,
+    ``PAD_CELLS`` deep."""
 
     robot: int
     face: Face
     pad_i: int
     pad_j: int
+    width: int = PAD_CELLS
+
+    @property
+    def size_cells(self) -> tuple[int, int]:
+        """The column's extent in plan, (along i, along j)."""
+        return (PAD_CELLS, self.width) if self.face in ("-x", "+x") else (self.width, PAD_CELLS)
+
+    @property
+    def columns(self) -> frozenset[Column]:
+        """The plan cells of the column's footprint."""
+        di, dj = self.size_cells
+        return frozenset((self.pad_i + a, self.pad_j + b) for a in range(di) for b in range(dj))
 
     @property
     def centre(self) -> tuple[float, float]:
-        """The pad's centre in plan, cell units (a cell's centre is at index + 0.5)."""
-        return self.pad_i + PAD_CELLS / 2, self.pad_j + PAD_CELLS / 2
+        """The column's centre in plan, cell units (a cell's centre is at index + 0.5)."""
+        di, dj = self.size_cells
+        return self.pad_i + di / 2, self.pad_j + dj / 2
 
 
 def footprint(blocks: Sequence[BlockPlacement]) -> tuple[int, int, int, int]:
@@ -71,10 +93,13 @@ def footprint(blocks: Sequence[BlockPlacement]) -> tuple[int, int, int, int]:
 
 
 def stock_stripes(
-    blocks: Sequence[BlockPlacement], robots: int, faces: Sequence[Face] = FACE_ORDER
+    blocks: Sequence[BlockPlacement],
+    robots: int,
+    faces: Sequence[Face] = FACE_ORDER,
+    width: int = PAD_CELLS,
 ) -> list[Stripe]:
     """One stripe per robot (module docstring): robot r on face ``faces[r % len(faces)]``,
-    the stripes of one face at equal spacing along it."""
+    the stripes of one face at equal spacing along it, each ``width`` cells along it."""
     if robots < 1:
         raise ValueError(f"a fleet needs at least one robot, not {robots}")
     i0, j0, i1, j1 = footprint(blocks)
@@ -88,15 +113,15 @@ def stock_stripes(
             else:
                 lo, hi = i0, i1
             # the slot's centre along the face, as a pad's minimum corner
-            along = lo + (hi - lo + 1) * (2 * slot + 1) // (2 * n) - PAD_CELLS // 2
+            along = lo + (hi - lo + 1) * (2 * slot + 1) // (2 * n) - width // 2
             if face == "-x":
-                out.append(Stripe(r, face, i0 - PAD_CELLS, along))
+                out.append(Stripe(r, face, i0 - PAD_CELLS, along, width))
             elif face == "+x":
-                out.append(Stripe(r, face, i1 + 1, along))
+                out.append(Stripe(r, face, i1 + 1, along, width))
             elif face == "-y":
-                out.append(Stripe(r, face, along, j0 - PAD_CELLS))
+                out.append(Stripe(r, face, along, j0 - PAD_CELLS, width))
             else:
-                out.append(Stripe(r, face, along, j1 + 1))
+                out.append(Stripe(r, face, along, j1 + 1, width))
     return sorted(out, key=lambda s: s.robot)
 
 
@@ -119,8 +144,9 @@ def climb_limits(blocks: Sequence[BlockPlacement], stripes: Sequence[Stripe]) ->
     r = CLIMB_REACH_CELLS
     for s in stripes:
         near: set[int] = set()
-        for i in range(s.pad_i - r, s.pad_i + PAD_CELLS + r):
-            for j in range(s.pad_j - r, s.pad_j + PAD_CELLS + r):
+        di, dj = s.size_cells
+        for i in range(s.pad_i - r, s.pad_i + di + r):
+            for j in range(s.pad_j - r, s.pad_j + dj + r):
                 near |= courses.get((i, j), set())
         k = 0
         while k in near or k + 1 in near:
@@ -129,12 +155,21 @@ def climb_limits(blocks: Sequence[BlockPlacement], stripes: Sequence[Stripe]) ->
     return out
 
 
-def partition(blocks: Sequence[BlockPlacement], stripes: Sequence[Stripe]) -> list[int]:
+def partition(
+    blocks: Sequence[BlockPlacement],
+    stripes: Sequence[Stripe],
+    fixed: Mapping[int, int] | None = None,
+) -> list[int]:
     """For each block, the robot of the nearest stripe whose pad can rise to the block's top
-    course (``climb_limits``; the nearest of all where none can), ties to the lower index."""
+    course (``climb_limits``; the nearest of all where none can), ties to the lower index;
+    ``fixed``: block index -> robot, blocks whose robot is given (a column's own blocks)."""
     limits = climb_limits(blocks, stripes)
+    fixed = fixed or {}
     out: list[int] = []
-    for b in blocks:
+    for n, b in enumerate(blocks):
+        if n in fixed:
+            out.append(fixed[n])
+            continue
         ci, cj = block_centre(b)
         k_top = int(placement_cells(b.block, b.yaw_quarter_turns, b.anchor)[:, 2].max())
         able = [s for s in stripes if limits[s.robot] >= k_top] or list(stripes)

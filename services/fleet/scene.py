@@ -8,9 +8,10 @@ blocks fill exactly the payload's cells, no cell twice; the order is kept as it 
 pose turns the structure's blocks about +z around its footprint's minimum corner (a block's yaw
 advances by the pose's quarter turns, its anchor is the turned cells' minimum corner) and moves
 that corner onto the pose's offset. Copies are named ``id`` (one pose) or ``id-1``, ``id-2``...
-and their robots ``copy:robot`` (§5.1.3's namespacing). Two copies that share a cell, or whose
-footprints come closer than the stock stripes and walking lanes between them need, are an
-error naming both.
+and their robots ``copy:robot`` (§5.1.3's namespacing). A climb column given by hand turns and
+moves with its structure (its footprint as the blocks' cells, its face by the same quarter
+turns). Two copies that share a cell, or whose footprints come closer than the stock stripes
+and walking lanes between them need, are an error naming both.
 
 Pure module: no zenoh, no I/O.
 """
@@ -27,16 +28,29 @@ from numpy.typing import NDArray
 from proto.catalog import BlockNameError, placement_cells
 from proto.catalog import block as catalog_block
 from proto.errors import ServiceError
-from proto.fleet import Handoff, Pose, SceneStructure, VillageScene, robot_id
+from proto.fleet import (
+    ClimbColumnKind,
+    ColumnPlacement,
+    FaceName,
+    Handoff,
+    Pose,
+    SceneStructure,
+    VillageScene,
+    robot_id,
+)
 from proto.lattice import PITCH_M
 from proto.messages import BlockPlacement
+from services.fleet.partition import COLUMN_WIDTH_CELLS, PAD_CELLS, Stripe
 
 PITCH_TOLERANCE_M: Final[float] = 1e-9
 """How far a handoff's lattice size may be from ours (a float that crossed the wire)."""
 
 SITE_GAP_CELLS: Final[int] = 4
-"""Clear cells between two structures' footprints: a 2x2 stock pad against each face (§5.1.2's
+"""Clear cells between two structures' footprints: a climb column against each face (§5.1.2's
 stock stripes, Fig. 5.3d's column) is two cells deep on either side."""
+
+TURNED_FACE: Final[dict[FaceName, FaceName]] = {"-x": "-y", "-y": "+x", "+x": "+y", "+y": "-x"}
+"""A face after one quarter turn about +z ((x, y) -> (-y, x))."""
 
 MAX_SCENE_CELLS: Final[int] = 2_000_000
 """Cells a merged scene may hold (a 10,000-placement village of 2x4 blocks is 80,000)."""
@@ -115,15 +129,33 @@ def _turned(cells: NDArray[np.int64], quarter_turns: int) -> NDArray[np.int64]:
     return out
 
 
+def _shift(per_block: Sequence[NDArray[np.int64]], pose: Pose) -> NDArray[np.int64]:
+    """What moves the turned blocks' footprint minimum corner onto the pose's offset."""
+    low = _turned(np.concatenate(per_block), pose.yaw_quarter_turns).min(axis=0)
+    return np.array([pose.offset_cells[0] - low[0], pose.offset_cells[1] - low[1], 0])
+
+
+def pose_column(
+    blocks: Sequence[BlockPlacement], column: ColumnPlacement, kind: ClimbColumnKind, pose: Pose
+) -> Stripe:
+    """A hand-placed column turned and moved with its structure's ``blocks`` by ``pose``."""
+    face = column.face
+    width = COLUMN_WIDTH_CELLS[kind]
+    di, dj = (PAD_CELLS, width) if face in ("-x", "+x") else (width, PAD_CELLS)
+    i0, j0 = column.origin_cells
+    cells = np.array([(i0 + a, j0 + b, 0) for a in range(di) for b in range(dj)], dtype=np.int64)
+    moved = _turned(cells, pose.yaw_quarter_turns) + _shift([block_cells(b) for b in blocks], pose)
+    for _ in range(pose.yaw_quarter_turns % 4):
+        face = TURNED_FACE[face]
+    return Stripe(column.robot, face, int(moved[:, 0].min()), int(moved[:, 1].min()), width)
+
+
 def pose_blocks(blocks: Sequence[BlockPlacement], pose: Pose) -> list[BlockPlacement]:
     """``blocks`` turned and moved by ``pose`` (module docstring), in the same order."""
     if not blocks:
         return []
     per_block = [block_cells(b) for b in blocks]
-    every = np.concatenate(per_block)
-    turned_all = _turned(every, pose.yaw_quarter_turns)
-    low = turned_all.min(axis=0)
-    shift = np.array([pose.offset_cells[0] - low[0], pose.offset_cells[1] - low[1], 0])
+    shift = _shift(per_block, pose)
     out: list[BlockPlacement] = []
     for b, cells in zip(blocks, per_block, strict=True):
         moved = _turned(cells, pose.yaw_quarter_turns) + shift
@@ -153,6 +185,9 @@ class PlacedStructure:
     real_mode: bool
     feeds: tuple[tuple[tuple[int, ...], int], ...] = ()
     """Shared feed points: (robot indices, capacity)."""
+    climb_column: ClimbColumnKind = "pedestal"
+    columns: tuple[Stripe, ...] = ()
+    """The columns given by hand, posed (their robots' stripes)."""
 
     @property
     def footprint(self) -> tuple[int, int, int, int]:
@@ -201,9 +236,18 @@ def _place(entry: SceneStructure, k: int, pose: Pose) -> PlacedStructure:
                 raise SceneError(f"{entry.id}: robot {r} draws from two feeds", "feeds")
             fed.add(r)
     feeds = tuple((tuple(f.robots), f.capacity) for f in entry.feeds)
+    placed_columns: list[Stripe] = []
+    for n, column in enumerate(entry.columns):
+        if column.robot >= entry.robots:
+            raise SceneError(
+                f"{entry.id}: columns[{n}] names robot {column.robot} of {entry.robots}", "columns"
+            )
+        if any(c.robot == column.robot for c in placed_columns):
+            raise SceneError(f"{entry.id}: robot {column.robot} has two columns", "columns")
+        placed_columns.append(pose_column(entry.blocks, column, entry.climb_column, pose))
     return PlacedStructure(
         copy_id, entry.id, entry.name, tuple(blocks), frozenset(cells), robots, entry.real_mode,
-        feeds,
+        feeds, entry.climb_column, tuple(placed_columns),
     )  # fmt: skip
 
 

@@ -5,9 +5,14 @@ members) go to the robot of the nearest stock stripe and are released tier by ti
 (``services.fleet.partition``). Each robot's cycle for one block, pickup, walk, place, step-on
 in real mode, return, is planned by the twin (its ``cycle`` procedure, injected here as
 ``CyclePlanner``) against the world built so far near the structure, with every other robot's
-stance on its pad as an obstacle. Before a block whose top course is k the robot first raises
-its pad with 2x2 climb plates until the pad's top is course k (Fig. 5.3d's column, rising
-with its own structure; a plate is a *support*), as the twin's single-structure executor does.
+stance on its column as an obstacle. Each robot climbs its own column (``services.fleet.column``:
+Fig. 5.3d's pre-placed 2x4x2 pedestal raised by 2x4x1 climb plates, or the twin's 2x2 pad):
+before a block whose top course is k the robot first raises its column with climb plates until
+its top is at course k, rising with its own structure (a plate is a *support*); a robot whose
+pedestal stands above a block lays it from the ground beside the column, and climbs onto the
+column with the first cycle that needs it. A column dragged into the structure makes the
+blocks it overlaps support: its robot places them first in their course, as climb steps, and
+plates close only what the structure leaves open.
 
 **Order.** Within a tier each robot keeps the certified order of its own blocks, and a block
 waits for every block before it in the certified order that touches it (below it, under its
@@ -64,11 +69,22 @@ from typing import Final, Literal
 
 import numpy as np
 
-from proto.catalog import member_placements
+from proto.catalog import member_placements, placement_cells
 from proto.fleet import robot_id
 from proto.lattice import HALF_VOXELS_PER_VOXEL
 from proto.messages import BlockPlacement
-from proto.twin import CycleReply, CycleRequest, CycleStep, FootState, StanceState
+from proto.twin import CycleReply, CycleRequest, CycleStep, StanceState
+from services.fleet.column import (
+    ColumnPlan,
+    column_first,
+    column_stance,
+    column_width,
+    ground_stripe,
+    next_level,
+    pad_stance,
+    plan_columns,
+    stance_columns,
+)
 from services.fleet.partition import PAD_CELLS, Stripe, gated_waves, partition, stock_stripes
 from services.fleet.scene import Layout, PlacedStructure, block_cells
 
@@ -109,8 +125,9 @@ StanceJudge = Callable[
 of the first stance the structure does not carry, or None (the stability service's load map
 with an exact solve where the map does not decide, in the service)."""
 
-CLIMB_PLATE: Final[str] = "2x2"
-"""The block that raises a stock pad by one voxel (the twin's climb plate)."""
+PLACE_REACH_BELOW_VOXELS: Final[int] = -1
+"""The lowest a block's bottom may be below the sole of the robot that places it, voxels
+(Table 2.2's "Place (z = -1 to +2)"): from a two-course pedestal's top, course 1."""
 
 NEAR_CELLS: Final[int] = 1
 """How far (plan cells) a cycle's columns are grown for the ordering rules 2-4: a carried block
@@ -121,33 +138,10 @@ WORLD_MARGIN_CELLS: Final[int] = PAD_CELLS + 2
 lanes around them; structures stand ``scene.SITE_GAP_CELLS`` apart)."""
 
 
-def pad_stance(stripe: Stripe, h_half_voxels: int = 0) -> StanceState:
-    """The pickup stance on a stripe's pad: facing the structure, the back foot (``feet[0]``,
-    the moving one) on the outer pair of cells, the soles at ``h_half_voxels``."""
-    i, j, h = stripe.pad_i, stripe.pad_j, h_half_voxels
-    if stripe.face == "-x":
-        back, front, heading = (i, j, 0), (i + 1, j, 0), 0
-    elif stripe.face == "+x":
-        back, front, heading = (i + 1, j + 1, 2), (i, j + 1, 2), 2
-    elif stripe.face == "-y":
-        back, front, heading = (i + 1, j, 1), (i + 1, j + 1, 1), 1
-    else:
-        back, front, heading = (i, j + 1, 3), (i, j, 3), 3
-    feet = [
-        FootState(i=fi, j=fj, h_half_voxels=h, yaw_quarter_turns=yaw)
-        for fi, fj, yaw in (back, front)
-    ]
-    return StanceState(feet=feet, heading_quarter_turns=heading, moving=0)
-
-
 def _on_structure(s: StanceState) -> bool:
-    """Whether a stance has a foot above the ground (on the structure or a climb plate; the
-    judge loads only the cells the structure holds)."""
+    """Whether a stance has a foot above the ground (on the structure or its climb column;
+    the judge loads the cells under the feet that the structure and the columns hold)."""
     return any(f.h_half_voxels > 0 for f in s.feet)
-
-
-def stance_columns(s: StanceState) -> set[Column]:
-    return {(c[0], c[1]) for f in s.feet for c in f.stripe_cells()}
 
 
 def _grow(cols: set[Column], n: int) -> set[Column]:
@@ -163,8 +157,15 @@ class FleetRobot:
     index: int
     stripe: Stripe
     real_mode: bool
+    column: ColumnPlan | None = None
+    """Its climb column (None: a bare 2x2 pad on the ground at its stripe)."""
     pad_top: int = 0
-    """The pad's top, voxels: 0 on the ground, one more per climb plate."""
+    """The column's top, voxels: 0 on the ground, 2 on a pedestal, one more per climb plate."""
+    ground: Stripe | None = None
+    """The 2x2 ground stance it works from until it climbs onto its column (a pedestal's
+    robot, ``services.fleet.column``); None: it starts on its column."""
+    mounted: bool = True
+    """Whether it stands on its column (else at its ground stance)."""
     clock_s: float = 0.0
     drop_s: float | None = None
     stall_s: float | None = None
@@ -179,7 +180,10 @@ class FleetRobot:
 
     @property
     def home(self) -> StanceState:
-        return pad_stance(self.stripe, HALF_VOXELS_PER_VOXEL * self.pad_top)
+        """Where it picks up: its column top, or its ground stance before it climbs on."""
+        if not self.mounted and self.ground is not None:
+            return pad_stance(self.ground)
+        return column_stance(self.stripe, self.pad_top)
 
     @property
     def obstacle(self) -> StanceState:
@@ -227,6 +231,11 @@ class StructureOutcome:
     finish_s: float = 0.0
     failed: list[tuple[int | None, str, str]] = field(default_factory=list)
     """(block index or None for a plate, robot, reason)."""
+    preplaced: list[BlockPlacement] = field(default_factory=list)
+    """Support standing from t = 0, placed by no robot (the columns' pedestals)."""
+    reclassified: list[int] = field(default_factory=list)
+    """Blocks (indices into the structure's blocks) a column made support and its robot
+    placed as climb steps (each also counted in ``placed``)."""
     elevator_half_steps: int = 0
     """Half-voxel steps its robots' elevators made, up and down."""
     elevator_wait_s: float = 0.0
@@ -275,8 +284,10 @@ class _Copy:
     cells: set[Cell] = field(default_factory=set)
     """Cells its robots placed (blocks and climb plates)."""
     built: list[tuple[str, tuple[Cell, ...]]] = field(default_factory=list)
-    """Its structure blocks as placed, (id, cells), for the stance checks (climb plates stand
-    on the ground beside it and carry nothing of it)."""
+    """Its blocks as placed, (id, cells), for the stance checks: the structure's and its
+    columns' (pedestals and climb plates carry the robots standing on them)."""
+    column_owner: dict[int, int] = field(default_factory=dict)
+    """Units a climb column reclassified as support -> the column's robot."""
     neighbours: list[str] = field(default_factory=list)
     """Copies whose bounds meet this one's."""
     deps: list[set[int]] = field(default_factory=list)
@@ -353,23 +364,52 @@ class _Sim:
                 for name, yaw, anchor in member_placements(b.block, b.yaw_quarter_turns, b.anchor):
                     units.append(BlockPlacement(block=name, yaw_quarter_turns=yaw, anchor=anchor))
                     source.append(idx)
-            stripes = stock_stripes(units, len(s.robots))
-            owners = partition(units, stripes)
+            stripes = stock_stripes(units, len(s.robots), width=column_width(s.climb_column))
+            given = {c.robot: c for c in s.columns}
+            stripes = [given.get(st.robot, st) for st in stripes]
+            plans = plan_columns(units, stripes, s.climb_column)
+            owner_of = {u: r for r, plan in plans.items() for u in plan.reclassified}
+            order = column_first(units, set(owner_of))
+            units, source = [units[u] for u in order], [source[u] for u in order]
+            new_index = {old: new for new, old in enumerate(order)}
+            owner_of = {new_index[u]: r for u, r in owner_of.items()}
+            owners = partition(units, stripes, fixed=owner_of)
             waves = [{r: deque(q) for r, q in w.queues.items()} for w in gated_waves(units, owners)]
             i0, j0, i1, j1 = s.footprint
             m = WORLD_MARGIN_CELLS
             copy = _Copy(s, units, source, waves, bounds=(i0 - m, j0 - m, i1 + m, j1 + m),
                          deps=touching_earlier(units))  # fmt: skip
+            copy.column_owner = owner_of
             self.copies[s.copy_id] = copy
-            self.outcomes[s.copy_id] = StructureOutcome(s.copy_id, len(units))
+            outcome = StructureOutcome(s.copy_id, len(units))
+            self.outcomes[s.copy_id] = outcome
+            taken = {c for st in stripes for c in st.columns} | {(c[0], c[1]) for c in s.cells}
+            for r in sorted(plans):
+                pedestal = plans[r].pedestal
+                if pedestal is not None:
+                    cells = tuple(
+                        (int(i), int(j), int(k))
+                        for i, j, k in placement_cells(
+                            pedestal.block, pedestal.yaw_quarter_turns, pedestal.anchor
+                        ).tolist()
+                    )
+                    copy.cells |= set(cells)
+                    copy.built.append((f"{len(copy.built)}:{pedestal.block}", cells))
+                    outcome.preplaced.append(pedestal)
             rm = s.real_mode if real_mode is None else real_mode
             feed_of = {r: n for n, (members, _) in enumerate(s.feeds) for r in members}
             for n, (_, capacity) in enumerate(s.feeds):
                 self.feed_capacity[(s.copy_id, n)] = capacity
                 self.feed_use[(s.copy_id, n)] = []
+            grounds: set[Column] = set()
             for r, stripe in enumerate(stripes):
                 name = robot_id(s.copy_id, r)
                 feed = (s.copy_id, feed_of[r]) if r in feed_of else None
+                plan = plans[r]
+                ground = None
+                if plan.pedestal is not None:
+                    ground = ground_stripe(stripe, (taken - stripe.columns) | grounds)
+                    grounds |= ground.columns
                 self.robots.append(
                     FleetRobot(
                         name,
@@ -377,6 +417,10 @@ class _Sim:
                         r,
                         stripe,
                         rm,
+                        column=plan,
+                        pad_top=plan.start_level,
+                        ground=ground,
+                        mounted=ground is None,
                         drop_s=drop_s.get(name),
                         stall_s=stall_s.get(name),
                         feed=feed,
@@ -479,20 +523,26 @@ class _Sim:
             self.by_column.setdefault(c, []).append(len(self.reservations) - 1)
 
     def run_cycle(
-        self, rob: FleetRobot, block: BlockPlacement, idx: int | None
+        self,
+        rob: FleetRobot,
+        block: BlockPlacement,
+        idx: int | None,
+        home: StanceState | None = None,
+        fallback: StanceState | None = None,
     ) -> bool | Literal["stalled"] | None:
-        """Plan, schedule and record one cycle; False if the twin found none, None if it would
-        start at or after the robot's drop-out time (nothing recorded: the robot drops),
-        "stalled" if the robot stalls before it places the block (the moves before the stall
-        recorded, its body left where they took it; the block still to be placed)."""
+        """Plan, schedule and record one cycle, ending at ``home`` (default where it started;
+        a column stance: the robot's column top is that stance's level once the block is
+        down), or at ``fallback`` where the twin finds no cycle to ``home``; False if the twin
+        found none, None if it would start at or after the robot's drop-out time (nothing
+        recorded: the robot drops), "stalled" if the robot stalls before it places the block
+        (the moves before the stall recorded, its body left where they took it; the block
+        still to be placed)."""
         copy = self.copies[rob.copy_id]
         out = self.outcomes[rob.copy_id]
         support = idx is None
-        home = (
-            pad_stance(rob.stripe, HALF_VOXELS_PER_VOXEL * (rob.pad_top + 1))
-            if support
-            else rob.home
-        )
+        climbs = home is not None
+        home = home if home is not None else rob.home
+        from_h = rob.home.feet[0].h_half_voxels
         block_idx = None if idx is None else copy.source[idx]
         barred: list[StanceState] = []
         earliest = max(rob.clock_s, copy.release_s)
@@ -506,15 +556,17 @@ class _Sim:
         for attempt in range(STANCE_RETRIES + 1):
             reply = self.planner(self._request(rob, block, support, home, barred))
             self.cycles += 1
+            if reply.status != "planned" and fallback is not None:
+                home, climbs, fallback = fallback, False, None
+                reply = self.planner(self._request(rob, block, support, home, barred))
+                self.cycles += 1
             if reply.status != "planned":
                 out.failed.append((block_idx, rob.name, reply.reason))
                 return False
             start, deferred, waits, res = self._schedule(rob, reply, earliest)
             if rob.drop_s is not None and start >= rob.drop_s:
                 return None
-            bad = self._unstable_stance(
-                copy, rob, reply, start, None if support else (block_idx, block)
-            )
+            bad = self._unstable_stance(copy, rob, reply, start, (block_idx, block))
             if bad is None:
                 break
             self.stance_rejections += 1
@@ -536,7 +588,7 @@ class _Sim:
         pickup_s = first.duration_s if first and first.kind == "pickup" else 0.0
         self._commit(rob, res, deferred, waits, pickup_s)
         if first is not None and first.kind == "pickup":
-            self._lift(rob, out, start + pickup_s, support)
+            self._lift(rob, out, start + pickup_s, from_h, home.feet[0].h_half_voxels)
         placed = not stalled or any(st.kind in ("place", "support") for st in steps)
         t = start
         landed = (
@@ -562,12 +614,13 @@ class _Sim:
         if not placed:
             return "stalled"
         copy.cells |= set(landed)
-        if not support:
-            copy.built.append((f"{len(copy.built)}:{block.block}", landed))
+        copy.built.append((f"{len(copy.built)}:{block.block}", landed))
         copy.tier_end_s = max(copy.tier_end_s, self.reservations[-1].land_s)
+        if climbs:  # it walked home onto its column top
+            rob.mounted = True
+            rob.pad_top = home.feet[0].h_half_voxels // HALF_VOXELS_PER_VOXEL
         if support:
             out.supports += 1
-            rob.pad_top += 1
         else:
             out.placed += 1
             if self.on_placed is not None:
@@ -575,11 +628,13 @@ class _Sim:
         return True  # placed (a robot that stalled after placing is already out of the fleet)
 
     @staticmethod
-    def _lift(rob: FleetRobot, out: StructureOutcome, picked_s: float, support: bool) -> None:
-        """The elevator, unloaded at ``picked_s``, rides down and brings the next block up to
-        the pad top the robot will pick it from (one course higher after a climb plate)."""
-        down = HALF_VOXELS_PER_VOXEL * rob.pad_top
-        up = HALF_VOXELS_PER_VOXEL * (rob.pad_top + (1 if support else 0))
+    def _lift(
+        rob: FleetRobot, out: StructureOutcome, picked_s: float, from_h: int, to_h: int
+    ) -> None:
+        """The elevator, unloaded at ``picked_s`` at ``from_h`` (half-voxels), rides down and
+        brings the next block up to ``to_h``, where the robot will pick it up (its column top,
+        one course higher after a climb plate; the ground before it climbs onto a pedestal)."""
+        down, up = from_h, to_h
         rob.lift_ready_s = picked_s + (down + up) * ELEVATOR_HALF_STEP_S
         out.elevator_half_steps += down + up
 
@@ -693,19 +748,64 @@ class _Sim:
         return None
 
     def raise_pad(self, rob: FleetRobot, k_top: int) -> bool | Literal["stalled"] | None:
-        """Climb plates onto the robot's pad until its top is at course ``k_top``; as
-        ``run_cycle`` answers (None: a plate would start after the robot drops out)."""
+        """Climb plates onto the robot's column until its top is at course ``k_top``, course
+        by course: the plates that close what the structure leaves open (``ColumnPlan.plates``;
+        the blocks a dragged column reclassified are placed in their own tiers, first), each
+        cycle ending on the column top it made. As ``run_cycle`` answers (None: a plate would
+        start after the robot drops out); False, reported, where a course stays open."""
+        copy = self.copies[rob.copy_id]
         while rob.pad_top < k_top:
-            i, j = rob.stripe.pad_i, rob.stripe.pad_j
-            plate = BlockPlacement(
-                block=CLIMB_PLATE, yaw_quarter_turns=0, anchor=(i, j, rob.pad_top)
-            )
-            done = self.run_cycle(rob, plate, None)
-            if done is not True:
-                return done
-            if rob.body is not None:  # it stalled on the way back from the plate
-                return "stalled"
+            course = rob.pad_top
+            plates = rob.column.plates(course) if rob.column is not None else []
+            for plate in plates:
+                cells = {(int(i), int(j), int(k)) for i, j, k in block_cells(plate).tolist()}
+                level = next_level(rob.stripe, copy.cells | cells, rob.pad_top)
+                done = self.run_cycle(rob, plate, None, column_stance(rob.stripe, level))
+                if done is not True:
+                    return done
+                if rob.body is not None:  # it stalled on the way back from the plate
+                    return "stalled"
+            level = next_level(rob.stripe, copy.cells, course)
+            if level <= course:
+                self.outcomes[rob.copy_id].failed.append(
+                    (None, rob.name, f"its climb column stays open at course {course}: the "
+                     "structure blocks that close it are not placed")
+                )  # fmt: skip
+                return False
+            rob.pad_top = max(rob.pad_top, level)  # the structure closed it, or its plates did
         return True
+
+    def _climb_for(
+        self, rob: FleetRobot, copy: _Copy, u: int
+    ) -> tuple[bool | Literal["stalled"] | None, StanceState | None, StanceState | None]:
+        """Before unit ``u``: the column raised as far as the block needs (``raise_pad``'s
+        answer), the stance its cycle ends at when that cycle climbs (None: back where it
+        started), and where it ends instead if the twin finds no such cycle (None: nowhere).
+        A block its column reclassified is placed from the column top at its lowest course,
+        and the walk home ends on the column top above it. A robot that has not climbed onto
+        its pedestal yet lays from the ground a block out of reach below the pedestal's top
+        (``PLACE_REACH_BELOW_VOXELS``), and one no higher than the top, climbing onto the
+        column on the way home where the courses it built make a staircase (the tiers are
+        gated: the courses below are complete), else from the ground too. Any other block is
+        placed from the column top at its top course, the first one to need the column
+        climbing onto it."""
+        b = copy.units[u]
+        cells = block_cells(b)
+        if copy.column_owner.get(u) == rob.index:
+            raised = self.raise_pad(rob, int(cells[:, 2].min()))
+            landed = {(int(i), int(j), int(k)) for i, j, k in cells.tolist()}
+            level = next_level(rob.stripe, copy.cells | landed, rob.pad_top)
+            return raised, column_stance(rob.stripe, level), None
+        k_top = int(cells[:, 2].max())
+        if not rob.mounted:
+            if int(cells[:, 2].min()) < rob.pad_top + PLACE_REACH_BELOW_VOXELS:
+                return True, None, None
+            if k_top <= rob.pad_top:
+                return True, column_stance(rob.stripe, rob.pad_top), rob.home
+        raised = self.raise_pad(rob, k_top)
+        if raised is True and not rob.mounted:
+            return True, column_stance(rob.stripe, rob.pad_top), None
+        return raised, None, None
 
     # -- the main loop ------------------------------------------------------------------
     def _drop(self, rob: FleetRobot, detect_s: float | None = None) -> None:
@@ -771,8 +871,8 @@ class _Sim:
             queue = copy.waves[copy.tier][rob.index]
             u = queue.popleft()
             b = copy.units[u]
-            raised = self.raise_pad(rob, int(block_cells(b)[:, 2].max()))
-            done = self.run_cycle(rob, b, u) if raised is True else raised
+            raised, home, fallback = self._climb_for(rob, copy, u)
+            done = self.run_cycle(rob, b, u, home, fallback) if raised is True else raised
             if done is None:  # it would start after the robot drops out
                 queue.appendleft(u)
                 self._drop(rob)
@@ -785,6 +885,10 @@ class _Sim:
                 self._drop(rob, detect_s=rob.clock_s + HEARTBEAT_TIMEOUT_S)
                 continue
             copy.done.add(u)
+            if done is True and copy.column_owner.get(u) == rob.index:
+                out = self.outcomes[rob.copy_id]
+                if copy.source[u] not in out.reclassified:
+                    out.reclassified.append(copy.source[u])
             if raised is not True:
                 self.outcomes[rob.copy_id].failed.append(
                     (copy.source[u], rob.name, "its climb plate could not be placed")

@@ -1,8 +1,11 @@
 """Stance checks through the stability service (§7.2-7.3): does the structure carry the robot?
 
 A stance on the structure puts the robot's weight on the top faces of the cells under its feet
-(half of ``ROBOT_MASS_KG`` per foot, a quarter per cell of a 2x1 foot; a foot on the ground or
-on a climb plate puts its share on the ground). The stability service's load map gives each
+(half of ``ROBOT_MASS_KG`` per foot, a quarter per cell of a 2x1 foot; a foot on the ground puts
+its share on the ground). The climb columns are blocks of the state like the structure's own:
+a pre-placed pedestal and every climb plate carry the robot standing on the column top, so a
+stance there is checked, with the column standing on the ground beside or inside the structure
+(``services.fleet.column``). The stability service's load map gives each
 walkable top cell's largest admissible point load P_k, and by its convexity rule a load F with
 sum F_k / P_k <= 1 is admissible (``services/stability/loadmap.py``): the stance stands. Where
 the rule does not decide (the sum above 1), the exact force balance with those loads answers.

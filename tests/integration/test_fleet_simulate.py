@@ -3,20 +3,28 @@
 from __future__ import annotations
 
 import itertools
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 
 import pytest
 
 from deploy.site import Site
 from proto.client import Client, connect
-from proto.fleet import Feed, Pose, SceneStructure, VillageScene
+from proto.fleet import (
+    ClimbColumnKind,
+    ColumnPlacement,
+    Feed,
+    Pose,
+    SceneStructure,
+    VillageScene,
+)
 from proto.messages import BlockPlacement
-from proto.twin import BUILD, CYCLE, BuildRequest
+from proto.twin import BUILD, CYCLE, BuildRequest, CycleReply, CycleRequest, StanceState
 from services.fleet import simulate as simulate_module
 from services.fleet.scene import block_cells, merge_scene
 from services.fleet.simulate import (
     ELEVATOR_HALF_STEP_S,
     HEARTBEAT_TIMEOUT_S,
+    Cell,
     FleetResult,
     occupancy_clashes,
     simulate,
@@ -67,10 +75,13 @@ def run(client: Client, scene: VillageScene, **kw: object) -> FleetResult:
     return simulate(merge_scene(scene), lambda req: client.call(CYCLE, req), **kw)  # type: ignore[arg-type]
 
 
-def square(robots: int, poses: list[Pose] | None = None) -> VillageScene:
+def square(
+    robots: int, poses: list[Pose] | None = None, column: ClimbColumnKind = "pedestal"
+) -> VillageScene:
     entry = SceneStructure(
-        id="sq", name="slab", blocks=SQUARE, robots=robots, poses=poses or [Pose()]
-    )
+        id="sq", name="slab", blocks=SQUARE, robots=robots, poses=poses or [Pose()],
+        climb_column=column,
+    )  # fmt: skip
     return VillageScene(name="village", structures=[entry])
 
 
@@ -80,9 +91,10 @@ def placed_cells(result: FleetResult, structure: str) -> list[tuple[int, int, in
     ]
 
 
-def test_a_one_robot_fleet_is_the_twins_own_build(client: Client, alone: FleetResult) -> None:
-    """One robot on one structure: the same cycles, moves and clock as the twin's build job."""
-    fleet = alone
+def test_a_one_robot_fleet_is_the_twins_own_build(client: Client) -> None:
+    """One robot on one structure, on the twin's own 2x2 pad: the same cycles, moves and
+    clock as the twin's build job."""
+    fleet = run(client, square(1, column="plates"))
     twin = client.run_job(BUILD, BuildRequest(name="slab", blocks=SQUARE), timeout_s=120)
     (out,) = fleet.structures
     assert out.placed == twin.placements_done == 18 and out.supports == twin.supports_placed
@@ -90,27 +102,28 @@ def test_a_one_robot_fleet_is_the_twins_own_build(client: Client, alone: FleetRe
     assert fleet.conflicts == 0 and not out.failed
 
 
-@pytest.mark.parametrize("robots", [2, 4])
+@pytest.mark.parametrize(("robots", "column"), [(2, "pedestal"), (4, "pedestal"), (4, "plates")])
 def test_a_fleet_places_every_block_once_without_two_robots_in_one_column(
-    client: Client, alone: FleetResult, robots: int
+    client: Client, alone: FleetResult, robots: int, column: ClimbColumnKind
 ) -> None:
-    result = run(client, square(robots))
+    result = run(client, square(robots, column=column))
     (out,) = result.structures
     cells = placed_cells(result, "sq")
     assert out.placed == out.placements_planned == 18 and not out.failed
     assert len(cells) == len(set(cells)) == 72
     assert occupancy_clashes(result.events) == []
     assert {e.robot for e in result.events} == {f"sq:{r}" for r in range(robots)}
-    assert result.sim_time_s < alone.sim_time_s  # more robots, sooner done
+    if (robots, column) != (4, "pedestal"):  # four 2x4 pedestals crowd a 6x6 slab's lanes
+        assert result.sim_time_s < alone.sim_time_s  # more robots, sooner done
 
 
 def test_a_robot_that_drops_out_leaves_its_work_to_the_others(client: Client) -> None:
-    """sq:1 drops out at 1,200 s (after its cycle in progress): the slab is still finished."""
-    result = run(client, square(2), drop_s={"sq:1": 1200.0})
+    """sq:1 drops out at 2,000 s (after its cycle in progress): the slab is still finished."""
+    result = run(client, square(2), drop_s={"sq:1": 2000.0})
     (out,) = result.structures
     assert out.placed == 18 and not out.failed and result.reassigned > 0
     starts = [e.time_s for e in result.events if e.robot == "sq:1" and e.kind == "pickup"]
-    assert starts and max(starts) < 1200.0  # no cycle of its own begins after it drops out
+    assert starts and max(starts) < 2000.0  # no cycle of its own begins after it drops out
     assert len(set(placed_cells(result, "sq"))) == 72
     assert occupancy_clashes(result.events) == []
 
@@ -230,8 +243,9 @@ def test_a_robot_that_stalls_mid_cycle_is_found_by_its_heartbeat_and_its_body_st
 
     at_home = run(client, scene, stall_s={"lg:1": 1.0})
     (home_out,) = at_home.structures
-    # as a lone robot, lg:0 does not reach the far leg's top course (see the one-robot case)
-    assert home_out.placed + len(home_out.failed) == len(LEGS) and home_out.placed >= 5
+    # as a lone robot, lg:0 does not reach the far leg above its first course (from its
+    # pedestal; see the one-robot case)
+    assert home_out.placed + len(home_out.failed) == len(LEGS) and home_out.placed >= 4
     assert {e.robot for e in at_home.events if e.kind == "place"} == {"lg:0"}
     first = min(e.time_s for e in at_home.events if e.robot == "lg:0" and e.kind == "pickup"
                 and e.block is not None and e.block % 2 == 1)  # fmt: skip
@@ -258,7 +272,7 @@ def test_each_block_comes_up_the_climb_column_on_the_elevator(
         monkeypatch.setattr(simulate_module, "ELEVATOR_HALF_STEP_S", step_s)
         result = run(client, scene)
         (out,) = result.structures
-        assert out.placed == len(tower) and out.supports >= 3 and not out.failed
+        assert out.placed == len(tower) and out.supports >= 1 and not out.failed
         picks = sorted((e for e in result.events if e.kind == "pickup"), key=lambda e: e.time_s)
         rides = 0
         for before, after in itertools.pairwise(picks):
@@ -273,3 +287,102 @@ def test_each_block_comes_up_the_climb_column_on_the_elevator(
         else:
             assert out.elevator_wait_s > 0.0
             assert result.sim_time_s == pytest.approx(quick + out.elevator_wait_s)
+
+
+TOWER = [  # three 2x4 blocks (two along x, four along y) a course, five courses: a 6x4x5 block
+    BlockPlacement(block="2x4", yaw_quarter_turns=0, anchor=(i, 0, k))
+    for k in range(5)
+    for i in (0, 2, 4)
+]
+
+
+def tower(robots: int, columns: list[ColumnPlacement] | None = None) -> VillageScene:
+    entry = SceneStructure(
+        id="tw", name="tower", blocks=TOWER, robots=robots, columns=columns or []
+    )
+    return VillageScene(name="tower", structures=[entry])
+
+
+def test_figure_5_3d_a_preplaced_pedestal_rises_a_2x4x1_plate_a_course(client: Client) -> None:
+    """Two robots build the 6x4x5 tower from Figure 5.3d's columns: each pedestal (2x4x2,
+    flush against its face) is in the world from the first cycle the twin plans and is placed
+    by no one; every climb plate is one 2x4x1 covering the whole column top, one voxel above
+    the last (the robot's next pickup stands on it); every block lands once."""
+    requests: list[CycleRequest] = []
+
+    def planner(req: CycleRequest) -> CycleReply:
+        requests.append(req)
+        return client.call(CYCLE, req)
+
+    judged: list[tuple[list[tuple[str, frozenset[Cell]]], list[StanceState]]] = []
+
+    def judge(
+        blocks: Sequence[tuple[str, tuple[Cell, ...]]],
+        stances: Sequence[StanceState],
+        _: Sequence[Sequence[StanceState]],
+    ) -> int | None:
+        judged.append(([(b, frozenset(c)) for b, c in blocks], list(stances)))
+        return None
+
+    result = simulate(merge_scene(tower(2)), planner, judge=judge)
+    (out,) = result.structures
+    pedestals = [{tuple(c) for c in block_cells(p).tolist()} for p in out.preplaced]
+    assert [p.block for p in out.preplaced] == ["2x4x2", "2x4x2"]
+    first_world = {tuple(c) for c in requests[0].cells.tolist()}
+    for cells in pedestals:
+        assert len(cells) == 16 and {k for _, _, k in cells} == {0, 1}
+        assert cells <= first_world  # there from t = 0
+    placed = [c for e in result.events if e.kind in ("place", "support") for c in e.cells]
+    assert len(placed) == len(set(placed)) and not set(placed) & set().union(*pedestals)
+    assert out.placed + len({b for b, _, _ in out.failed if b is not None}) == len(TOWER)
+    assert out.placed == len(TOWER) and not out.failed
+    assert len(set(placed_cells(result, "tw"))) == 8 * len(TOWER)
+    for robot in ("tw:0", "tw:1"):
+        mine = sorted((e for e in result.events if e.robot == robot), key=lambda e: e.time_s)
+        plates = [e for e in mine if e.kind == "support"]
+        assert plates, f"{robot} never raised its column"
+        courses = []
+        for e in plates:
+            ks = {k for _, _, k in e.cells}
+            assert len(e.cells) == 8 and len(ks) == 1  # a whole 2x4 top, one course
+            (k,) = ks
+            courses.append(k)
+            column = {(i, j) for i, j, _ in e.cells}
+            assert any(column == {(i, j) for i, j, _ in p} for p in pedestals)
+            after = [x for x in mine if x.kind == "pickup" and x.time_s > e.time_s]
+            if after:  # the next pickup stands on the plate's top
+                assert {f.h_half_voxels for f in after[0].stance.feet} == {2 * (k + 1)}
+        assert courses == list(range(2, 2 + len(courses)))  # from the pedestal's top, +1 each
+    assert occupancy_clashes(result.events) == []
+    # the stance checks carry the robots on the pedestals and plates as blocks of the state
+    plate_cells = {frozenset(e.cells) for e in result.events if e.kind == "support"}
+    assert judged and all({frozenset(p) for p in pedestals} <= {c for _, c in b} for b, _ in judged)
+    assert plate_cells <= {c for b, _ in judged for _, c in b}
+    assert any(
+        any((f.i, f.j, 1) in p and f.h_half_voxels == 4 for f in st.feet for p in pedestals)
+        for _, sts in judged for st in sts
+    )  # fmt: skip
+
+
+def test_a_column_dragged_into_the_structure_climbs_on_the_blocks_it_overlaps(
+    client: Client,
+) -> None:
+    """The column dragged over the tower's first block of every course: those five blocks are
+    reported reclassified as support and each lands once, first in its course, by the column's
+    robot; the structure closes the column, so no climb plate is added, fewer than the plates
+    the same robot needs with its column outside."""
+    outside = run(client, tower(1))
+    inside = run(client, tower(1, [ColumnPlacement(robot=0, origin_cells=(0, 0), face="-x")]))
+    (o_out,), (i_out,) = outside.structures, inside.structures
+    assert o_out.placed == i_out.placed == len(TOWER) and not o_out.failed and not i_out.failed
+    assert i_out.reclassified == [0, 3, 6, 9, 12] and not o_out.reclassified
+    assert i_out.supports < o_out.supports and i_out.supports == 0
+    assert not i_out.preplaced and len(o_out.preplaced) == 1
+    places = [e for e in inside.events if e.kind == "place"]
+    assert sorted(e.block or 0 for e in places) == list(range(len(TOWER)))  # each block once
+    assert all(e.block is not None for e in places)
+    for k in range(5):  # first in its course
+        course = sorted((e for e in places if e.cells[0][2] == k), key=lambda e: e.time_s)
+        assert course[0].block == 3 * k
+    assert len(set(placed_cells(inside, "tw"))) == 8 * len(TOWER)
+    assert occupancy_clashes(inside.events) == []

@@ -39,6 +39,7 @@ from proto.evolver import (
     SupportsRequest,
 )
 from proto.fleet import (
+    ColumnPlacement,
     Feed,
     FleetBuildReply,
     FleetBuildRequest,
@@ -272,6 +273,8 @@ SCENE_STRUCTURE = SceneStructure(
     robots=2,
     feeds=[Feed(robots=[0, 1], capacity=1)],
     poses=[Pose(), Pose(offset_cells=(20, 0), yaw_quarter_turns=2)],
+    climb_column="pedestal",
+    columns=[ColumnPlacement(robot=1, origin_cells=(0, 0), face="-x")],
 )
 PLACED_SUMMARY = PlacedSummary(
     copy_id="bench-1",
@@ -291,6 +294,8 @@ STRUCTURE_BUILD = StructureBuild(
     step_on_moves=0,
     finish_s=180.0,
     failed=["block 3 (bench-1:0): no family validates from a reachable stance"],
+    preplaced=[BlockPlacement(block="2x4x2", yaw_quarter_turns=0, anchor=(-2, 0, 0))],
+    reclassified=[0],
 )
 EXAMPLES: dict[type[Message], Message] = {
     PlanRequest: PlanRequest(
@@ -685,6 +690,7 @@ EXAMPLES: dict[type[Message], Message] = {
     Pose: Pose(offset_cells=(10, 0), yaw_quarter_turns=1),
     Feed: Feed(robots=[0, 1], capacity=1),
     SceneStructure: SCENE_STRUCTURE,
+    ColumnPlacement: ColumnPlacement(robot=0, origin_cells=(4, -2), face="+y"),
     VillageScene: VillageScene(name="village", structures=[SCENE_STRUCTURE]),
     SceneRequest: SceneRequest(scene=VillageScene(name="village", structures=[SCENE_STRUCTURE])),
     PlacedSummary: PLACED_SUMMARY,
