@@ -24,6 +24,13 @@ min(1, 256 / n_required) so they stay proportionate on large targets; potential 
 and +0.5 x the unused fraction of the horizon; on truncation at the horizon -10 x the coverage
 shortfall; on a dead end (no legal action left) -6.0 x (0.25 + 0.75 f) at fill fraction f.
 
+Lookahead (beyond the thesis, ``lookahead``): the policy's mask also drops the legal
+placements that would leave some required cell of the layers they touch with no cover that
+could ever be placed (``search.lookahead``, the search planner's own pruning): B.4's residual
+guard, which refuses one-wide slits, carried to every cell one placement ahead. It is sound
+(a doomed state has no completion), so it loses no build. ``step`` still accepts any legal
+placement, and ``info["legal"]`` counts them all (the funnel of Fig. 6.3 is B.4's).
+
 Horizon (Table B.1): 60 steps for a target of at most 256 voxels, else 180, scaled by
 sqrt(n_voxels / 256) off the 256-voxel reference and floored at the base value.
 """
@@ -40,6 +47,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from services.planner.placements import STAGGER_ROLE
+from services.planner.search import covers, lookahead
 from services.planner.state import BuildState, Workspace
 
 N_CHANNELS: Final[int] = 7
@@ -105,10 +113,12 @@ class AssemblyEnv(gym.Env[NDArray[np.float32], np.int64]):
     metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012
 
     def __init__(
-        self, ws: Workspace, weights: RewardWeights | None = None, max_steps: int | None = None
-    ) -> None:
+        self, ws: Workspace, weights: RewardWeights | None = None, max_steps: int | None = None,
+        lookahead: bool = False,
+    ) -> None:  # fmt: skip
         super().__init__()
         self.ws = ws
+        self._covers = covers(ws) if lookahead else None
         self.weights = weights or RewardWeights()
         W = ws.size
         self.n_required = max(ws.n_required, 1)
@@ -138,9 +148,12 @@ class AssemblyEnv(gym.Env[NDArray[np.float32], np.int64]):
         return self._observe(), self._info()
 
     def action_masks(self) -> NDArray[np.bool_]:
-        """(n_placements,) bool: the legal placements of the current state (B.4)."""
+        """(n_placements,) bool: the legal placements of the current state (B.4), with
+        ``lookahead`` those that leave the state completable (module docstring)."""
         if len(self.ws.table) == 0:
             return np.ones(1, dtype=bool)  # a table without rows still needs one action
+        if self._covers is not None:
+            return lookahead(self.state, self._covers, self._legal)
         return self._legal.copy()
 
     def step(

@@ -94,6 +94,13 @@ class TrainSettings:
     covered-shelter in 77,824 and 91,136 steps against 149,504, and tiny-house-v1 (whole) in
     188,928 and 204,288 against 175,616; per outer iteration won on two hard repeat bands of
     tiny-house-v1 alone (52,224 against 62,976 steps, 84,480 against 112,640)."""
+    lookahead: bool = True
+    """Drop from the policy's mask the placements that doom the state (``env`` module
+    docstring; beyond the thesis, off for Table B.1's MDP as it stands). Measured from
+    scratch with seed 0 (no warm start, no patch bands): the covered shelter's 768-voxel
+    patch complete in 13,312 env steps with it against 40,960 without (76 s against 141 s,
+    both runs side by side); training throughput on the 10x10x5 box 412 and 437 env steps/s
+    with it, 455 and 441 without."""
     num_iters: int = 20_000
     """Timesteps per outer iteration for a 256-voxel target, scaled by
     ``env.size_factor(n_required)`` (Table B.1)."""
@@ -268,7 +275,9 @@ def guided_search(model: MaskablePPO, ws: Workspace, settings: TrainSettings) ->
 
 def make_model(ws: Workspace, settings: TrainSettings, seed: int, lr: _Anneal) -> MaskablePPO:
     """MaskablePPO on a ``DummyVecEnv`` of ``settings.n_envs`` envs of ``ws`` (Table B.1)."""
-    vec = DummyVecEnv([lambda: AssemblyEnv(ws) for _ in range(settings.n_envs)])
+    vec = DummyVecEnv(
+        [lambda: AssemblyEnv(ws, lookahead=settings.lookahead) for _ in range(settings.n_envs)]
+    )
     return MaskablePPO(
         "MlpPolicy",
         vec,
@@ -338,7 +347,7 @@ def train_patch(
     per_outer = settings.steps_per_outer(ws.n_required)
     span = per_outer if settings.anneal_each_outer else settings.planned_steps(ws.n_required)
     callback = _TrainCallback(settings, lr, span, deadline)
-    eval_env = AssemblyEnv(ws)
+    eval_env = AssemblyEnv(ws, lookahead=settings.lookahead)
 
     def chunk() -> int:
         every = settings.eval_every_steps

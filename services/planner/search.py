@@ -153,6 +153,60 @@ def doomed(state: BuildState, cov: Covers, z_from: int, z_to: int) -> bool:
     return bool(found)
 
 
+@numba.njit(cache=True)
+def _doomed_after(
+    start: NDArray[np.int64], rows: NDArray[np.int64], seatable: NDArray[np.bool_],
+    cells: NDArray[np.int64], n_cells: NDArray[np.int64], cols: NDArray[np.int64],
+    col_tops: NDArray[np.int64], n_cols: NDArray[np.int64], occ: NDArray[np.bool_],
+    top: NDArray[np.int64], required: NDArray[np.bool_], z_lo: NDArray[np.int64],
+    candidates: NDArray[np.int64], W: int, out: NDArray[np.bool_],
+) -> None:  # fmt: skip
+    """``out[k]``: placing ``candidates[k]`` would leave the state doomed (``_doomed`` over
+    the layers it starts in and the next, as the search's lookahead checks); ``occ`` and
+    ``top`` are restored after each trial."""
+    saved = top.copy()
+    for k in range(candidates.size):
+        q = candidates[k]
+        for j in range(n_cells[q]):
+            c = cells[q, j]
+            occ[c] = True
+            xy, z = c // W, c % W
+            if z > top[xy]:
+                top[xy] = z
+        z0 = z_lo[q]
+        out[k] = _doomed(
+            start, rows, seatable, cells, n_cells, cols, col_tops, n_cols, occ, top, required,
+            z0, min(z0 + 1, W - 1), W,
+        )  # fmt: skip
+        for j in range(n_cells[q]):
+            c = cells[q, j]
+            occ[c] = False
+            top[c // W] = saved[c // W]
+
+
+def lookahead(state: BuildState, cov: Covers, legal: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """The legal placements after which no required cell of the layers they touch is left
+    without a cover that could still be placed (``doomed``): the residual guard of B.4
+    carried to every cell, one placement ahead. Sound, so it loses no build: a doomed state
+    has no completion. When every legal placement dooms the state, ``legal`` itself (the
+    episode then ends at its dead end as before)."""
+    idx = np.flatnonzero(legal)
+    if len(idx) == 0:
+        return legal
+    t, mt = state.ws.table, state.ws.tables
+    doomed_after = np.zeros(len(idx), dtype=bool)
+    _doomed_after(
+        cov.start, cov.rows, cov.seatable, t.cells, t.n_cells, mt.cols, mt.col_tops,
+        mt.n_cols, state.occ, state.top, state.ws.required.reshape(-1), mt.z_lo,
+        idx.astype(np.int64), t.size, doomed_after,
+    )  # fmt: skip
+    if doomed_after.all():
+        return legal
+    out = np.zeros_like(legal)
+    out[idx[~doomed_after]] = True
+    return out
+
+
 def preference(ws: Workspace) -> NDArray[np.int64]:
     """(n,) rank of each placement, higher first: stagger role, then cells."""
     t = ws.table
@@ -163,28 +217,37 @@ def preference(ws: Workspace) -> NDArray[np.int64]:
     return rank
 
 
-def constrained_order(
-    state: BuildState, legal: NDArray[np.bool_], rank: NDArray[np.floating] | NDArray[np.int64]
-) -> list[int]:
-    """Every legal placement: those covering the most constrained open cell first, each group
-    by ``rank`` (per table row, higher first), so the search stays complete while it tries
-    the forced moves early."""
-    idx = np.flatnonzero(legal)
-    if not len(idx):
-        return []
+def focus_covers(state: BuildState, idx: NDArray[np.int64]) -> NDArray[np.bool_] | None:
+    """Of the legal placements ``idx``, those that cover the most constrained open cell: the
+    unfilled required cell of the lowest unfinished layer that the fewest of them cover
+    (Algorithm X's branching rule). None when none of them covers such a cell."""
     t = state.ws.table
     W = t.size
     cells = t.cells[idx]
-    valid = cells >= 0
     layer = int(np.flatnonzero(state.layer_left)[0]) if state.layer_left.any() else 0
-    flat = cells[valid]
+    flat = cells[cells >= 0]
     need = state.ws.required.reshape(-1)[flat] & ~state.occ[flat] & (flat % W == layer)
     counts = np.bincount(flat[need], minlength=W**3)
     open_cells = np.flatnonzero(counts)
-    covers = np.ones(len(idx), dtype=bool)
-    if len(open_cells):
-        cell = int(open_cells[np.argmin(counts[open_cells])])
-        covers = (cells == cell).any(axis=1)
+    if not len(open_cells):
+        return None
+    cell = int(open_cells[np.argmin(counts[open_cells])])
+    covering: NDArray[np.bool_] = (cells == cell).any(axis=1)
+    return covering
+
+
+def constrained_order(
+    state: BuildState, legal: NDArray[np.bool_], rank: NDArray[np.floating] | NDArray[np.int64]
+) -> list[int]:
+    """Every legal placement: those covering the most constrained open cell first
+    (``focus_covers``), each group by ``rank`` (per table row, higher first), so the search
+    stays complete while it tries the forced moves early."""
+    idx = np.flatnonzero(legal)
+    if not len(idx):
+        return []
+    covers = focus_covers(state, idx)
+    if covers is None:
+        covers = np.ones(len(idx), dtype=bool)
     order = np.lexsort((idx, -rank[idx], ~covers))
     return [int(i) for i in idx[order]]
 

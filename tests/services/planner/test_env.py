@@ -153,3 +153,39 @@ def test_horizon_scaling() -> None:
     assert horizon(96) == 60
     assert horizon(256) == 60
     assert horizon(1024) == 360  # 180 x sqrt(1024 / 256)
+
+
+def test_lookahead_drops_exactly_the_placements_that_doom_the_state() -> None:
+    """The compiled lookahead equals placing each legal placement, asking ``doomed`` over the
+    layers it starts in and the next, and taking it back; the physics mask rules ``step``."""
+    from services.planner.search import covers, doomed
+
+    rng = np.random.default_rng(5)
+    req = np.zeros((W, W, W), dtype=bool)
+    req[0:6, 0:4, 0:3] = True
+    req[6:8, 0:2, 2] = True  # an eave over nothing: placements that fill its anchors wrongly
+    ws = workspace(req)
+    cov = covers(ws)
+    env = AssemblyEnv(ws, lookahead=True)
+    dropped = 0
+    for episode in range(6):
+        env.reset(seed=episode)
+        done = False
+        while not done:
+            legal, mask = env._legal.copy(), env.action_masks()
+            want = np.zeros_like(legal)
+            for i in np.flatnonzero(legal):
+                env.state.place(int(i))
+                z = int(ws.tables.z_lo[i])
+                want[i] = not doomed(env.state, cov, z, z + 1)
+                env.state.undo()
+            assert np.array_equal(mask, want if want.any() else legal)
+            dropped += int(legal.sum() - mask.sum())
+            choice = rng.choice(np.flatnonzero(legal))  # any legal placement is accepted
+            _, _, terminated, truncated, info = env.step(int(choice))
+            assert info["legal"] == int(env._legal.sum())
+            done = terminated or truncated
+    assert dropped > 0
+    plain = AssemblyEnv(ws)
+    plain.reset(seed=0)
+    assert np.array_equal(plain.action_masks(), plain._legal)  # off: the physics mask as is
