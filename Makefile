@@ -15,6 +15,7 @@ $(STAMP): pyproject.toml
 
 demo: $(STAMP)
 	$(BIN)/latticetwin demo --out out/demo
+	$(BIN)/latticetwin evaluate --quick --out out/demo/evaluation
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

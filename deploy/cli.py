@@ -15,6 +15,7 @@ import zenoh
 
 from deploy import (
     cli_bridge,
+    cli_evaluate,
     cli_evolver,
     cli_fleet,
     cli_planner,
@@ -56,6 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
     cli_fleet.add_commands(subs)
     cli_bridge.add_commands(subs)
     cli_studio.add_commands(subs)
+    cli_evaluate.add_commands(subs)
     p = add_command(
         subs,
         "demo",
