@@ -7,7 +7,9 @@ Each command prints a human summary by default and its full result as JSON on st
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -70,8 +72,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _exit_on_sigterm(signum: int, _frame: object) -> None:
+    """SIGTERM as an exit: the command's ``with`` blocks unwind, so a site it started stops
+    its services instead of leaving them running."""
+    raise SystemExit(128 + signum)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    on_main_thread = threading.current_thread() is threading.main_thread()
+    if on_main_thread and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, _exit_on_sigterm)  # commands may set their own
     try:
         args.func(args)
     except (CliError, LatticeTwinError, SiteError, OSError, ValueError) as exc:
