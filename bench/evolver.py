@@ -73,6 +73,33 @@ def arche_patches() -> list[tuple[str, NDArray[np.int64]]]:
     return out
 
 
+def evolve_in_process(
+    cells: NDArray[np.int64], strategy: str, seed: int, executor: LocalExecutor,
+    registry: ModelRegistry,
+) -> EvolveOutcome:  # fmt: skip
+    """Evolve ``cells`` on the code path the ``evolve`` job runs, in this process: the probe
+    and the build are ``handle_plan`` (every prefix certified by the force balance under the
+    robot's weight), the probe by the search with a 5,000-node budget."""
+
+    def plan(
+        required: NDArray[np.int64], scaffold: NDArray[np.int64], role: ProbeRole
+    ) -> PlanReply:
+        probe = role == "probe"
+        request = PlanRequest(
+            target=grid_of(required),
+            strategy="search" if probe else strategy,  # type: ignore[arg-type]
+            scaffold=scaffold.astype(np.int32) if len(scaffold) else None,
+            seed=seed,
+            **({"node_budget": 5_000} if probe else {}),
+        )
+        return handle_plan(request, lambda *_a: None, oracle, executor, registry, judge)
+
+    def patches(cells: NDArray[np.int64]) -> list[Any]:
+        return list(handle_patches(PatchesRequest(target=grid_of(cells))).patches)
+
+    return evolve_target(cells, plan, patches, reuse_probe=strategy == "search")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--shapes", nargs="*", default=list(SHAPES))
@@ -104,22 +131,6 @@ def main() -> int:
             warm_start_checkpoint(registry, TrainSettings(), executor)
             print(f"warm-start cantilever policy trained in {time.perf_counter() - t0:.1f} s")
 
-        def plan(
-            required: NDArray[np.int64], scaffold: NDArray[np.int64], role: ProbeRole
-        ) -> PlanReply:
-            probe = role == "probe"
-            request = PlanRequest(
-                target=grid_of(required),
-                strategy="search" if probe else args.strategy,
-                scaffold=scaffold.astype(np.int32) if len(scaffold) else None,
-                seed=args.seed,
-                **({"node_budget": 5_000} if probe else {}),
-            )
-            return handle_plan(request, lambda *_a: None, oracle, executor, registry, judge)
-
-        def patches(cells: NDArray[np.int64]) -> list[Any]:
-            return list(handle_patches(PatchesRequest(target=grid_of(cells))).patches)
-
         header = (
             f"{'target':22s} {'raw':>5s} {'grown':>5s} {'used':>5s} {'cover':>6s} {'blocks':>6s} "
             f"{'outcome':>7s} {'grow_s':>7s} {'probe_s':>7s} {'plan_s':>7s} {'row_s':>7s}  rules"
@@ -127,7 +138,7 @@ def main() -> int:
         print(header + "  [what produced the sequence]")
         for name, cells in targets:
             t0 = time.perf_counter()
-            out = evolve_target(cells, plan, patches, reuse_probe=args.strategy == "search")
+            out = evolve_in_process(cells, args.strategy, args.seed, executor, registry)
             rows.append(row(name, out, time.perf_counter() - t0))
             print_row(rows[-1])
             sys.stdout.flush()

@@ -1,8 +1,10 @@
 """Fleet benchmark (§5.1.2-5.1.3, §6.4 Fig. 6.8): structures and villages built by their fleets.
 
-Each structure is planned by the search planner (certified, as the ``plan`` job does), then
-built by the fleet simulation (``services.fleet.simulate``) with every cycle planned by the
-twin's ``cycle`` handler in this process (the service's code path without the bus). Per row:
+Each structure is planned by the search planner (certified, as the ``plan`` job does; a
+target the mask cannot build as it is, the voxel cart, is evolved first, as the ``evolve``
+job does, and built with its supports), then built by the fleet simulation
+(``services.fleet.simulate``) with every cycle planned by the twin's ``cycle`` handler in this
+process (the service's code path without the bus). Per row:
 placements, climb plates, moves, moves per cell, simulated build time in Fig. 6.8's three modes
 (sequential ideal, sequential with step-on, the fleet in parallel), the step-on overhead (the
 thesis: 26-37 % at two robots, 10 % at four on the voxel cart), conflicts deferred, and the
@@ -28,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -36,6 +39,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from bench.evolver import evolve_in_process
 from bench.planner import cells_of, judge, oracle
 from deploy.plots import throughput_plot
 from proto.fleet import ClimbColumnKind, ColumnPlacement, Pose, SceneStructure, VillageScene
@@ -49,6 +53,7 @@ from services.fleet.simulate import FleetResult, StanceJudge, simulate
 from services.fleet.stances import stability_service_judge
 from services.planner.executors import LocalExecutor
 from services.planner.plan import PlanSettings, plan_target
+from services.planner.registry import ModelRegistry
 from services.stability.handlers import handle_analyse, handle_load_map
 from services.twin.handlers import handle_cycle
 
@@ -61,21 +66,35 @@ MAX_POSES = 64
 """Copies one scene structure may hold (``proto.fleet.SceneStructure.poses``)."""
 
 
-def planned_blocks(name: str) -> tuple[list[BlockPlacement], float]:
-    """The structure planned by the search planner, every prefix certified (as ``plan``), and
-    the plan's coverage of the target."""
-    executor = LocalExecutor(1)
-    try:
-        out = plan_target(cells_of(name), PlanSettings(strategy="search"), executor, oracle,
-                          judge=judge)  # fmt: skip
-    finally:
-        executor.close()
-    blocks = [
-        BlockPlacement(block=s.block_name, yaw_quarter_turns=s.yaw,
-                       anchor=(int(s.anchor[0]), int(s.anchor[1]), int(s.anchor[2])))
-        for s in out.steps
+def planned_blocks(name: str) -> tuple[list[BlockPlacement], float, str]:
+    """The structure planned by the search planner, every prefix certified (as ``plan``); a
+    target the plan does not cover is evolved (as ``evolve``: grown with supports until it
+    builds) and its evolved plan used. The blocks, the coverage of the target, and how."""
+    cells = cells_of(name)
+    with LocalExecutor(1) as executor:
+        out = plan_target(cells, PlanSettings(strategy="search"), executor, oracle, judge=judge)
+        if out.coverage >= 1.0:
+            steps = [(s.block_name, s.yaw, s.anchor) for s in out.steps]
+            return _placements(steps), out.coverage, "planned"
+        with (
+            tempfile.TemporaryDirectory(prefix="lt-bench-models-") as models,
+            ModelRegistry(Path(models)) as registry,
+        ):
+            grown = evolve_in_process(cells, "search", 0, executor, registry)
+    blocks = list(grown.plan.structure.blocks)
+    how = (
+        f"planned to {out.coverage:.1%}, so evolved: {len(grown.original)} voxels grown to "
+        f"{len(grown.required) + len(grown.scaffold)}, {grown.used} used"
+    )
+    return blocks, grown.coverage, how
+
+
+def _placements(steps: Sequence[tuple[str, int, Sequence[int]]]) -> list[BlockPlacement]:
+    return [
+        BlockPlacement(block=name, yaw_quarter_turns=yaw,
+                       anchor=(int(anchor[0]), int(anchor[1]), int(anchor[2])))
+        for name, yaw, anchor in steps
     ]  # fmt: skip
-    return blocks, out.coverage
 
 
 def dragged_column(
@@ -271,9 +290,9 @@ def main() -> int:
     def blocks(name: str) -> list[BlockPlacement]:
         if name not in cache:
             t0 = time.perf_counter()
-            cache[name], coverage = planned_blocks(name)
+            cache[name], coverage, how = planned_blocks(name)
             print(
-                f"  planned {name}: {len(cache[name])} blocks, coverage {coverage:.1%}, in "
+                f"  {name}: {len(cache[name])} blocks, coverage {coverage:.1%} ({how}), in "
                 f"{time.perf_counter() - t0:.1f} s"
             )
         return cache[name]

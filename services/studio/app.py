@@ -40,6 +40,7 @@ from proto import codec, keys
 from proto.bridge import LINK, RESUME_ROBOT, LinkRequest, RobotRequest
 from proto.bridge import STATUS as BRIDGE_STATUS
 from proto.bus import put_commands
+from proto.catalog import placement_cells
 from proto.client import Client
 from proto.errors import LatticeTwinError, ServiceUnavailable
 from proto.evolver import EVOLVE, SUPPORTS, EvolveReply, EvolveRequest, SupportsRequest
@@ -729,7 +730,7 @@ class Studio:
         self._show_robots(step)
         moves = f", move {step} of {self.state.n_steps}" if self._events else ""
         plates = int(np.sum(self._block_steps[self._n_planned :] <= step))
-        plates_text = f", {plates} climb plates" if plates else ""
+        plates_text = f", {plates} climb supports" if plates else ""
         self._set(
             step=step,
             placed=placed,
@@ -911,14 +912,22 @@ class Studio:
         self._events = list(reply.events)
         self._mirrored_upto = 0
         placing = [e for e in self._events if len(e.cells)]
-        blocks, steps = event_blocks([e.cells for e in self._events])
+        pedestals = [
+            placement_cells(b.block, b.yaw_quarter_turns, b.anchor)
+            for s in reply.structures
+            for b in s.preplaced
+        ]
+        blocks, steps = event_blocks([e.cells for e in self._events], pedestals)
         self._block_steps = steps
-        self._n_planned = blocks.n_blocks
+        self._n_planned = blocks.n_blocks - len(pedestals)  # the pedestals last, not placed
         self._verdict = None
-        self._inspector.content = "The village: each block in the colour of its robot."
+        self._inspector.content = (
+            "The village: each block in the colour of its robot, the pre-placed climb "
+            "pedestals pale yellow."
+        )
         self._draw(
             blocks,
-            robot_colours(blocks, [e.robot for e in placing]),
+            robot_colours(blocks, [e.robot for e in placing] + [-1] * len(pedestals)),
             placed_scales(blocks, steps, 0),
         )
         if len(blocks.cells):
@@ -934,7 +943,7 @@ class Studio:
             step=0,
             n_steps=n_steps,
             placed=0,
-            n_blocks=blocks.n_blocks,
+            n_blocks=self._n_planned,
             n_cells=len(blocks.cells),
             copies=len(poses),
             message=(

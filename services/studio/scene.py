@@ -277,6 +277,9 @@ ROBOT_PALETTE: Final[tuple[tuple[int, int, int], ...]] = (
 )  # fmt: skip
 """Robot assignment colours (Fig. 5.2): robot ``r`` of a build is ``ROBOT_PALETTE[r % 10]``."""
 
+SUPPORT_COLOUR: Final[tuple[int, int, int]] = (240, 226, 150)
+"""Climb-support material no robot placed (a pre-placed pedestal): Fig. 5.2's pale yellow."""
+
 
 def placing_events(cells_per_event: Sequence[NDArray[np.integer]]) -> list[int]:
     """Indices of the events of a build's timeline that placed cells."""
@@ -285,21 +288,27 @@ def placing_events(cells_per_event: Sequence[NDArray[np.integer]]) -> list[int]:
 
 def event_blocks(
     cells_per_event: Sequence[NDArray[np.integer]],
+    standing: Sequence[NDArray[np.integer]] = (),
 ) -> tuple[BlockCells, NDArray[np.int64]]:
     """A timeline drawn from its events alone (a fleet's village, whose copies stand where
     the fleet put them): one block per placing event ``e``, named ``"e{e}"``, appearing at
-    step ``e + 1``. Returns the blocks and their steps (n_blocks,)."""
+    step ``e + 1``, then the ``standing`` blocks, there from step 0 (pre-placed pedestals,
+    ``"p{k}"``). Returns the blocks and their steps (n_blocks,)."""
     placing = placing_events(cells_per_event)
-    blocks = _stack([f"e{e}" for e in placing], [cells_per_event[e] for e in placing])
-    return blocks, np.asarray([e + 1 for e in placing], dtype=np.int64)
+    ids = [f"e{e}" for e in placing] + [f"p{k}" for k in range(len(standing))]
+    blocks = _stack(ids, [*(cells_per_event[e] for e in placing), *standing])
+    steps = [e + 1 for e in placing] + [0] * len(standing)
+    return blocks, np.asarray(steps, dtype=np.int64)
 
 
 def robot_colours(blocks: BlockCells, robot_of_block: Sequence[int]) -> NDArray[np.uint8]:
-    """Per-cell colours (n, 3) uint8: each block in its robot's ``ROBOT_PALETTE`` colour,
-    shaded by ``BLOCK_SHADES`` like the verdict colours."""
+    """Per-cell colours (n, 3) uint8: each block in its robot's ``ROBOT_PALETTE`` colour
+    (a negative robot: support no robot placed, ``SUPPORT_COLOUR``), shaded by
+    ``BLOCK_SHADES`` like the verdict colours."""
     palette = np.asarray(ROBOT_PALETTE, dtype=np.float64)
     robots = np.asarray(robot_of_block, dtype=np.int64).reshape(-1)
     per_block = palette[robots % len(palette)]
+    per_block[robots < 0] = SUPPORT_COLOUR
     shades = np.asarray(BLOCK_SHADES)[np.arange(blocks.n_blocks) % len(BLOCK_SHADES)]
     shaded: NDArray[np.float64] = per_block * shades[:, None]
     colours: NDArray[np.uint8] = np.rint(shaded[blocks.block_of_cell]).clip(0, 255).astype(np.uint8)

@@ -19,6 +19,7 @@ from services.studio.scene import (
     LOADED_RGB,
     PAD_RGB,
     ROBOT_PALETTE,
+    SUPPORT_COLOUR,
     block_order_steps,
     box_mesh,
     cell_centres_m,
@@ -208,6 +209,16 @@ def test_event_blocks_are_one_block_per_placing_event_at_its_step() -> None:
     assert placed_scales(blocks, steps, 3).tolist() == [1.0, 1.0, 0.0]
     none, no_steps = event_blocks([empty, empty])
     assert none.n_blocks == 0 and len(none.cells) == 0 and no_steps.tolist() == []
+
+
+def test_standing_blocks_come_last_and_stand_from_step_zero_in_the_support_colour() -> None:
+    pedestal = np.array([[0, 0, 0], [0, 1, 0]])
+    blocks, steps = event_blocks([np.zeros((0, 3)), np.array([[3, 0, 0]])], [pedestal])
+    assert blocks.block_ids == ("e1", "p0") and steps.tolist() == [2, 0]
+    assert placed_scales(blocks, steps, 0).tolist() == [0.0, 1.0, 1.0]  # there before any move
+    colours = robot_colours(blocks, [0, -1])
+    support = np.rint(np.asarray(SUPPORT_COLOUR) * BLOCK_SHADES[1])
+    assert colours[1:].tolist() == [support.tolist(), support.tolist()]
 
 
 def test_robot_colours_follow_the_palette_and_its_shades() -> None:
