@@ -157,8 +157,8 @@ def hms(s: float) -> str:
 
 
 def row(label: str, layout: Layout, robots: int, judge: StanceJudge | None) -> tuple[int, int]:
-    """One row of the table; returns (moves, cells) of its parallel build."""
-    cells = sum(len(s.cells) for s in layout.structures)
+    """One row of the table; returns (moves, cells placed) of its parallel build (moves per
+    cell over the structure cells placed, not the target's: a partial build is not cheap)."""
     t0 = time.perf_counter()
     ideal = run(layout, False, True, judge)
     step_on = run(layout, True, True, judge)
@@ -168,6 +168,7 @@ def row(label: str, layout: Layout, robots: int, judge: StanceJudge | None) -> t
     planned = sum(s.placements_planned for s in parallel.structures)
     plates = sum(s.supports for s in parallel.structures)
     moves = sum(s.moves for s in parallel.structures)
+    cells = max(sum(len(e.cells) for e in parallel.events if e.kind != "support"), 1)
     overhead = 100.0 * (step_on.sim_time_s / ideal.sim_time_s - 1.0) if ideal.sim_time_s else 0.0
     thesis = THESIS_STEP_ON.get(robots, "-")
     print(
