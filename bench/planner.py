@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from proto.planner import PLAN_SUITE
 from proto.voxeliser import VoxeliseRequest
 from services.planner.buildability import CertifyOutcome, Stance
 from services.planner.executors import LocalExecutor
@@ -58,16 +59,7 @@ from services.stability.equilibrium import analyse
 from services.stability.types import Block, RobotStance
 from services.voxeliser.handlers import handle_voxelise
 
-SUITE = (
-    "cantilever-half",
-    "simple-bench",
-    "archway",
-    "c-pod",
-    "covered-shelter",
-    "tiny-house-v1",
-    "tiny-house-v2",
-    "enclosed-bench",
-)
+SUITE = PLAN_SUITE
 """The eight structures of §6.2.1, Table D.3's names."""
 
 

@@ -56,17 +56,9 @@ from deploy.evaluate_runs import (
 )
 from deploy.site import Site
 from proto.client import Client, connect
+from proto.planner import PLAN_SUITE
 
-SUITE: Final[tuple[str, ...]] = (
-    "cantilever-half",
-    "simple-bench",
-    "archway",
-    "c-pod",
-    "covered-shelter",
-    "tiny-house-v1",
-    "tiny-house-v2",
-    "enclosed-bench",
-)
+SUITE: Final[tuple[str, ...]] = PLAN_SUITE
 """The eight structures of §6.2.1."""
 
 FIG_6_1: Final[tuple[str, ...]] = (
@@ -172,23 +164,15 @@ def git_commit(repo: Path) -> str:
     git = shutil.which("git")
     if git is None:
         return "unknown"
+
+    def run(*args: str) -> str:
+        return subprocess.run(
+            [git, *args], cwd=repo, capture_output=True, text=True, timeout=10, check=True
+        ).stdout.strip()
+
     try:
-        head = subprocess.run(
-            [git, "rev-parse", "--short", "HEAD"],
-            cwd=repo,
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=True,
-        ).stdout.strip()
-        dirty = subprocess.run(
-            [git, "status", "--porcelain", "--untracked-files=no"],
-            cwd=repo,
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=True,
-        ).stdout.strip()
+        head = run("rev-parse", "--short", "HEAD")
+        dirty = run("status", "--porcelain", "--untracked-files=no")
     except (OSError, subprocess.SubprocessError):
         return "unknown"
     return f"{head}+changes" if dirty else head or "unknown"

@@ -18,6 +18,19 @@ PlanStrategy = Literal["rl", "search"]
 ExecutorName = Literal["local", "ray"]
 
 
+PLAN_SUITE: Final[tuple[str, ...]] = (
+    "cantilever-half",
+    "simple-bench",
+    "archway",
+    "c-pod",
+    "covered-shelter",
+    "tiny-house-v1",
+    "tiny-house-v2",
+    "enclosed-bench",
+)
+"""The eight-structure suite of §6.2.1 (Table D.3's names, the voxeliser's ``structures``)."""
+
+
 class PatternRequest(Message):
     """Cover a target's cells exactly with catalog blocks."""
 
