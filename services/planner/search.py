@@ -265,14 +265,15 @@ def search_plan(
     constrained cell first, each group by the reward's preferences. The learner passes its
     policy's ranking instead (``learn.guided_search``)."""
     settings = settings or SearchSettings()
-    t0 = time.perf_counter()
     rank = preference(ws)
     cov = covers(ws)
     state = BuildState(ws)
+    legal = state.legal()
+    doomed(state, cov, 0, 0)  # compiled (or loaded) here, so the time limit is the search's
+    t0 = time.perf_counter()
     zobrist = np.random.default_rng(0).integers(0, 2**63, size=ws.size**3, dtype=np.int64)
     h = 0
     dead: set[int] = set()
-    legal = state.legal()
 
     def choices(st: BuildState, lg: NDArray[np.bool_]) -> list[int]:
         return order(st, lg) if order is not None else constrained_order(st, lg, rank)

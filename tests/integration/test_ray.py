@@ -63,7 +63,7 @@ def test_two_patches_planned_on_ray_with_search(ray_executor: RayExecutor) -> No
     done: list[PatchResult] = []
     plans = ray_executor.map(tasks_for(d, strategy="search"), on_done=done.append)
     assert len(done) == 2
-    assert all(isinstance(p, PatchPlan) and p.complete for p in plans)
+    assert all(isinstance(p, PatchPlan) and p.complete for p in plans), plans
     steps = stitch(d, {p.patch_id: p for p in plans if isinstance(p, PatchPlan)})
     built = np.concatenate([s.cells for s in steps])
     assert len(np.unique(built, axis=0)) == len(built) == len(target)
