@@ -40,7 +40,7 @@ Pure module: no zenoh, no I/O.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 from typing import Final, Literal
 
@@ -368,6 +368,10 @@ class _Executor:
                 blocked |= other.body_slabs()
         return World(frozenset(self.slabs), frozenset(blocked))
 
+    def stands(self, cells: Iterable[Sequence[int]]) -> bool:
+        """Whether every one of these cells has been placed."""
+        return all((int(i), int(j), 2 * int(k)) in self.slabs for i, j, k in cells)
+
     def set_panels(self, final: bool = False) -> None:
         """Set every pending wall panel whose moment has come (module docstring); with
         ``final``, the top skins too, and report the wall panels still waiting."""
@@ -375,10 +379,10 @@ class _Executor:
         waiting: list[int] = []
         for p in self.pending:
             panel = self.panels[p]
-            if any((int(i), int(j), 2 * int(k)) not in self.slabs for i, j, k in panel.cells):
+            if not self.stands(panel.cells):
                 waiting.append(p)
                 continue
-            cover = [c for c in stance_cover_cells(panel) if (c[0], c[1], 2 * c[2]) in self.slabs]
+            cover = [c for c in stance_cover_cells(panel) if self.stands([c])]
             if cover:
                 self.panels_late.append(
                     (p, f"walled in: the block at {cover[0]} covers its stance")
@@ -395,12 +399,9 @@ class _Executor:
             return
         for p in waiting:
             why = (
-                "its cells never all stood"
-                if any(
-                    (int(i), int(j), 2 * int(k)) not in self.slabs
-                    for i, j, k in self.panels[p].cells
-                )
-                else "a climb plate or a robot stood in its plate's volume to the end"
+                "a climb plate or a robot stood in its plate's volume to the end"
+                if self.stands(self.panels[p].cells)
+                else "its cells never all stood"
             )
             self.panels_late.append((p, why))
         self.pending = []
