@@ -18,7 +18,7 @@ from typing import Any, Final
 import numpy as np
 
 from deploy.cli_stability import analyse_structure, unstable_voxels
-from proto import codec
+from proto import codec, keys
 from proto.client import Client
 from proto.evolver import EVOLVE, SUPPORTS, EvolveReply, EvolveRequest, SupportsRequest
 from proto.fleet import BUILD as FLEET_BUILD
@@ -49,14 +49,7 @@ SECTIONS: Final[tuple[str, ...]] = (
 )
 """The report's sections, in Chapter 6's order (the stability solve times last)."""
 
-EVALUATE_SERVICES: Final[tuple[str, ...]] = (
-    "voxeliser",
-    "stability",
-    "planner",
-    "evolver",
-    "twin",
-    "fleet",
-)
+EVALUATE_SERVICES: Final[tuple[str, ...]] = tuple(s for s in keys.SERVICES if s != "bridge")
 """The services a local site started for the evaluation runs (the bridge is not asked)."""
 
 JOB_TIMEOUT_S: Final[float] = 24 * 3600.0

@@ -49,7 +49,7 @@ from services.twin.kinematics import fk, flat_pose, ik
 from services.twin.locomotion import ACTIONS, BY_NAME, FAMILY_COUNTS
 from services.twin.placement import choose_placement
 from services.twin.robot import default_robot, model_hash
-from services.twin.stagger import solid_cube_blocks
+from services.twin.stagger import cells_of, solid_cube_blocks
 from services.twin.stance import CarriedBlock, Goal, plan
 from services.twin.world import Foot, Stance, World
 
@@ -313,11 +313,7 @@ def _check_skin(request: BuildRequest, blocks: list[BlockPlacement]) -> None:
     """Every panel covers cells the structure fills, and no plate lies inside it."""
     if request.skin is None:
         return
-    filled = {
-        (int(i), int(j), int(k))
-        for b in blocks
-        for i, j, k in placement_cells(b.block, b.yaw_quarter_turns, b.anchor).tolist()
-    }
+    filled = {c for b in blocks for c in cells_of(b)}
     for p, panel in enumerate(request.skin.panels):
         missing = [tuple(c) for c in panel.cells if tuple(c) not in filled]
         if missing:
