@@ -323,7 +323,8 @@ def main() -> int:
                 stops[stop] = stops.get(stop, 0) + 1
         print(
             "rl unique patches by what produced their sequence (complete: the policy's own "
-            f"rollout; guided: policy-ordered search; search: the search's order): {stops}"
+            "deterministic rollout; sampled: a training episode; guided: policy-ordered "
+            f"search; search: the search's order): {stops}"
         )
     counts = [r["legal_median"] for r in body]
     print(f"legal placements per step, median over structures: {statistics.median(counts):.0f}")
@@ -352,6 +353,7 @@ def throughput(seeds: Sequence[int], steps: int = 8192) -> None:
             guided_fallback=False,
             eval_every_steps=steps,
             dense_eval_steps=0,
+            keep_sampled=False,  # the box's first complete episode would end the run
         )
         result = train_patch(ws, settings, seed)
         rates.append(result.steps_per_s)

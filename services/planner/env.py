@@ -210,6 +210,7 @@ class AssemblyEnv(gym.Env[NDArray[np.float32], np.int64]):
     def _info(self) -> dict[str, Any]:
         return {
             "coverage": self.state.coverage,
+            "complete": self.state.complete,
             "legal": int(self._legal.sum()),
             "steps": self._steps,
         }

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from proto.catalog import BlockNameError, placement_cells
@@ -78,10 +80,15 @@ def _percentile(values: list[int], q: float) -> float:
 def warm_start_checkpoint(
     registry: ModelRegistry, train: TrainSettings, executor: Executor
 ) -> bytes:
-    """The cantilever policy from the registry, trained and registered first if missing."""
+    """The cantilever policy from the registry, trained and registered first if missing.
+
+    It trains until a deterministic evaluation builds the cantilever: a training episode that
+    happens to build it first (``keep_sampled``) would end the pretraining before the policy
+    has learnt anything to pass on."""
     entry = registry.latest(PRETRAIN_STRUCTURE)
     if entry is not None:
         return entry.checkpoint()
+    train = dataclasses.replace(train, keep_sampled=False)
     req = pretrain_target()
     task = PatchTask(-1, req, req, np.ones(req.shape[:2], dtype=bool), strategy="rl", train=train)
     plan = executor.map([task])[0]

@@ -6,6 +6,7 @@ and returns the best build that a deterministic masked rollout of it produced::
     for outer in 1 .. max_outer_iters:                  # Table B.1, outer retrain loops
         repeat until num_iters x size_factor steps are spent in this outer iteration:
             PPO-learn eval_every_steps more steps       # every rollout for the first 4,096
+                a training episode builds the target -> stop "sampled" (keep_sampled)
             evaluate: one deterministic masked rollout on a fresh env, keep the best
             full coverage -> stop "complete"; wall-clock / step cap -> stop "time" / "steps"
         no better coverage than before this outer iteration -> patience += 1
@@ -53,7 +54,15 @@ from services.planner.search import (
 from services.planner.state import BuildState, Workspace
 
 Stop = Literal[
-    "complete", "guided", "search", "patience", "max_outer", "time", "steps", "dead_start"
+    "complete",
+    "sampled",
+    "guided",
+    "search",
+    "patience",
+    "max_outer",
+    "time",
+    "steps",
+    "dead_start",
 ]
 
 
@@ -133,6 +142,13 @@ class TrainSettings:
     dense_eval_steps: int = 4096
     """Environment steps of a run evaluated at ``dense_eval_every_steps``; an evaluation costs
     one deterministic episode, so later training is evaluated at the sparser interval."""
+    keep_sampled: bool = True
+    """Keep the first training episode that builds the whole target (the policy's own masked
+    sample, every placement legal) and stop there, as well as the deterministic evaluations
+    (stop "sampled"; beyond Table B.1, where only evaluations count). Measured with seed 0 on
+    the covered shelter's 408-voxel patch in three physics-repair rounds: a training episode
+    first built it at 1,972, 2,476 and 4,304 env steps, a deterministic evaluation at 29,696
+    and 20,480, and not at all in 76,800 (ended by the guided search)."""
     time_limit_s: float | None = None
     """Wall-clock cap on training, seconds; None for none (the thesis runs uncapped)."""
     max_total_steps: int | None = None
@@ -200,8 +216,9 @@ class _Anneal:
 
 
 class _TrainCallback(BaseCallback):
-    """Sets the annealed entropy weight and learning rate before every rollout and stops
-    ``learn`` once the wall-clock deadline has passed."""
+    """Sets the annealed entropy weight and learning rate before every rollout, stops
+    ``learn`` once the wall-clock deadline has passed, and (``keep_sampled``) keeps the first
+    training episode that completes the target, stopping ``learn`` there."""
 
     def __init__(
         self, settings: TrainSettings, lr: _Anneal, planned: int, deadline: float | None
@@ -214,6 +231,11 @@ class _TrainCallback(BaseCallback):
         self.timed_out = False
         self.start = 0
         """The step the anneal runs from (each outer iteration's first, or 0)."""
+        self.keep_sampled = settings.keep_sampled
+        self.episodes: list[list[int]] = [[] for _ in range(settings.n_envs)]
+        """The actions of each training env's episode so far."""
+        self.sampled: list[int] | None = None
+        """The first training episode that completed the target, its actions in order."""
 
     def _on_rollout_start(self) -> None:
         progress = (self.model.num_timesteps - self.start) / self.planned
@@ -223,10 +245,35 @@ class _TrainCallback(BaseCallback):
         model.ent_coef = self.ent.value()
 
     def _on_step(self) -> bool:
+        if self.keep_sampled:
+            actions = self.locals["actions"]
+            dones = self.locals["dones"]
+            infos = self.locals["infos"]
+            for k, episode in enumerate(self.episodes):
+                episode.append(int(actions[k]))
+                if dones[k]:
+                    if self.sampled is None and infos[k].get("complete", False):
+                        self.sampled = list(episode)
+                    episode.clear()
+            if self.sampled is not None:
+                return False
         if self.deadline is not None and time.perf_counter() > self.deadline:
             self.timed_out = True
             return False
         return True
+
+
+def replay(env: AssemblyEnv, rows: list[int]) -> Rollout:
+    """A recorded episode stepped again from ``env``'s initial state (``step`` raises on any
+    placement the mask forbids), with its legal counts."""
+    _, info = env.reset()
+    counts = [int(info["legal"])]
+    for a in rows:
+        _, _, terminated, truncated, info = env.step(a)
+        counts.append(int(info["legal"]))
+        if terminated or truncated:
+            break
+    return Rollout(list(rows[: len(counts) - 1]), counts, env.state.coverage, env.state.complete)
 
 
 def evaluate(model: MaskablePPO, env: AssemblyEnv) -> Rollout:
@@ -312,6 +359,30 @@ def load_warm_start(model: MaskablePPO, checkpoint: bytes) -> None:
     model.policy.mlp_extractor.load_state_dict(source.policy.mlp_extractor.state_dict())
 
 
+def load_resume(model: MaskablePPO, checkpoint: bytes, rows: NDArray[np.int64]) -> None:
+    """Continue this patch's own earlier policy in ``model``: everything is copied, and the
+    action head keeps its outputs for the placements still in the table.
+
+    rows: for each row of the model's placement table, its row in the checkpoint's table (the
+    table a repair round trains on is the earlier one less the placements the checker ruled
+    out, ``PlacementTable.without``, so every row is found)."""
+    source = MaskablePPO.load(
+        io.BytesIO(checkpoint),
+        device="cpu",
+        custom_objects={"learning_rate": 0.0, "lr_schedule": lambda _: 0.0},
+    )
+    dst, src = model.policy, source.policy
+    dst.features_extractor.load_state_dict(src.features_extractor.state_dict())
+    dst.mlp_extractor.load_state_dict(src.mlp_extractor.state_dict())
+    dst.value_net.load_state_dict(src.value_net.state_dict())
+    index = torch.as_tensor(np.asarray(rows, dtype=np.int64))
+    head, donor = dst.action_net, src.action_net
+    assert isinstance(head, torch.nn.Linear) and isinstance(donor, torch.nn.Linear)
+    with torch.no_grad():
+        head.weight.copy_(donor.weight[index])
+        head.bias.copy_(donor.bias[index])
+
+
 def save_checkpoint(model: MaskablePPO) -> bytes:
     """The model as the bytes of an SB3 zip."""
     buffer = io.BytesIO()
@@ -320,9 +391,17 @@ def save_checkpoint(model: MaskablePPO) -> bytes:
 
 
 def train_patch(
-    ws: Workspace, settings: TrainSettings, seed: int, warm_start: bytes | None = None
+    ws: Workspace,
+    settings: TrainSettings,
+    seed: int,
+    warm_start: bytes | None = None,
+    resume: tuple[bytes, NDArray[np.int64]] | None = None,
 ) -> TrainResult:
-    """Train a masked policy on ``ws`` and return its best deterministic build (module doc)."""
+    """Train a masked policy on ``ws`` and return its best deterministic build (module doc).
+
+    warm_start: another structure's policy, whose extractor and MLP seed this one (§3.4.2).
+    resume: (checkpoint, rows) of this patch's own earlier policy, continued whole (a repair
+    round, ``load_resume``); it takes the place of ``warm_start``."""
     t0 = time.perf_counter()
     torch.set_num_threads(1)
     initial = BuildState(ws)
@@ -341,7 +420,9 @@ def train_patch(
         )
     lr = _Anneal(settings.learning_rate, settings.learning_rate_end)
     model = make_model(ws, settings, seed, lr)
-    if warm_start is not None:
+    if resume is not None:
+        load_resume(model, *resume)
+    elif warm_start is not None:
         load_warm_start(model, warm_start)
     deadline = None if settings.time_limit_s is None else t0 + settings.time_limit_s
     per_outer = settings.steps_per_outer(ws.n_required)
@@ -377,6 +458,13 @@ def train_patch(
             t_learn = time.perf_counter()
             model.learn(steps, callback=callback, reset_num_timesteps=False)
             learn_s += time.perf_counter() - t_learn
+            if callback.sampled is not None:
+                sampled = replay(eval_env, callback.sampled)
+                if sampled.complete:
+                    history.append((int(model.num_timesteps), sampled.coverage))
+                    best, halted = sampled, "sampled"
+                    break
+                callback.sampled = None  # (cannot happen: the env's own episode)
             rollout = evaluate(model, eval_env)
             history.append((int(model.num_timesteps), rollout.coverage))
             if rollout.coverage > best.coverage:
@@ -441,6 +529,7 @@ __all__ = [
     "TrainSettings",
     "describe",
     "evaluate",
+    "load_resume",
     "load_warm_start",
     "make_model",
     "save_checkpoint",

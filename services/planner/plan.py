@@ -74,6 +74,9 @@ class PlanSettings:
     certify: bool = True
     repair_rounds: int = REPAIR_ROUNDS
     """Times a patch may be planned again without a placement whose prefix did not stand."""
+    resume_repairs: bool = True
+    """A repair round continues the patch's own policy (``learn.load_resume``) rather than
+    training from the warm start again; False starts again."""
     repeats: bool = True
     """Cut each patch's vertical repeats into bands planned once and stacked (Appendix C.4;
     ``patches.repeat_bands``); False plans the 16^3 windows whole."""
@@ -268,8 +271,17 @@ def _plan_pass(
             mirror_cells(local, patch.extent[:2], patch.mirror)
         )
         say("repair", 0.87, f"round {round_ + 1}: patch {rep.patch_id} without {bad.block_name}")
+        before = results.get(rep.patch_id)
+        resume = (
+            before.checkpoint if settings.resume_repairs and isinstance(before, PatchPlan) else None
+        )
         retry = [
-            dataclasses.replace(t, banned=tuple(banned[rep.patch_id]))
+            dataclasses.replace(
+                t,
+                banned=tuple(banned[rep.patch_id]),
+                resume=resume,
+                resume_banned=tuple(banned[rep.patch_id][:-1]),
+            )
             for t in tasks
             if t.patch_id == rep.patch_id
         ]

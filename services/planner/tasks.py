@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from proto.catalog import PLANNER_BLOCK_NAMES, placement_cells
-from services.planner.placements import Funnel
+from services.planner.placements import Funnel, placement_table
 from services.planner.search import SearchSettings, search_plan
 from services.planner.state import Workspace, workspace
 
@@ -34,6 +34,8 @@ class PatchTask:
     warm_start: a policy checkpoint (bytes of an SB3 zip) whose feature extractor seeds the
     learner (§3.4.2); None trains from scratch. banned: (k, 3) local cells of placements the
     planner may not use (ruled out by the buildability checker in an earlier round).
+    resume: this patch's own policy from the round before (bytes of an SB3 zip), trained with
+    ``resume_banned`` banned; a repair round continues it rather than starting again.
     """
 
     patch_id: int
@@ -46,9 +48,25 @@ class PatchTask:
     train: TrainSettings | None = None
     warm_start: bytes | None = None
     banned: tuple[NDArray[np.int64], ...] = ()
+    resume: bytes | None = None
+    resume_banned: tuple[NDArray[np.int64], ...] = ()
 
     def workspace(self) -> Workspace:
         return workspace(self.required, self.allowed, self.floor, self.banned)
+
+    def resume_rows(self, ws: Workspace) -> NDArray[np.int64] | None:
+        """For each row of ``ws.table``, its row in the table ``resume`` was trained on; None
+        when there is nothing to resume or a row is missing there."""
+        if self.resume is None:
+            return None
+        before = placement_table(self.allowed | self.required)
+        gone = [r for r in (before.index_of(c) for c in self.resume_banned) if r is not None]
+        if gone:
+            before = before.without(np.asarray(gone, dtype=np.int64))
+        rows = [before.index_of(ws.table.cells_xyz(i)) for i in range(len(ws.table))]
+        if any(r is None for r in rows):
+            return None
+        return np.asarray(rows, dtype=np.int64)
 
 
 @dataclass(frozen=True)
@@ -128,7 +146,9 @@ def solve_patch(task: PatchTask) -> PatchPlan:
         )  # fmt: skip
     from services.planner.learn import TrainSettings, train_patch
 
-    result = train_patch(ws, task.train or TrainSettings(), task.seed, task.warm_start)
+    rows = task.resume_rows(ws)
+    resume = None if rows is None or task.resume is None else (task.resume, rows)
+    result = train_patch(ws, task.train or TrainSettings(), task.seed, task.warm_start, resume)
     return plan_from_rows(
         task, ws, result.placements, result.coverage, result.complete, result.stop,
         result.legal_counts, time.perf_counter() - t0, env_steps=result.env_steps,

@@ -3,6 +3,7 @@ mask, the warm start of §3.4.2 and the stop reasons of the outer loop."""
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import math
 from typing import Final
@@ -19,6 +20,7 @@ from services.planner.learn import (
     TrainSettings,
     _Anneal,
     _TrainCallback,
+    load_resume,
     load_warm_start,
     make_model,
     train_patch,
@@ -29,8 +31,9 @@ from services.planner.tasks import PatchTask, solve_patch
 W: Final[int] = 16
 
 TINY: Final[TrainSettings] = TrainSettings(
-    n_envs=2, n_steps=32, batch_size=32, eval_every_steps=64, max_total_steps=64
-)
+    n_envs=2, n_steps=32, batch_size=32, eval_every_steps=64, max_total_steps=64,
+    keep_sampled=False,
+)  # fmt: skip
 """One 64-step rollout, one evaluation: the smoke budget."""
 
 
@@ -133,7 +136,8 @@ def test_rl_learns_the_cantilever_to_full_coverage() -> None:
     """An untrained policy dead-ends on the cantilever (62-77 % over five seeds), the trained
     one builds it all; the sequence is legal step by step under the mask."""
     ws = cantilever()
-    r = train_patch(ws, TrainSettings(max_total_steps=4096), seed=0, warm_start=None)
+    settings = TrainSettings(max_total_steps=4096, keep_sampled=False)
+    r = train_patch(ws, settings, seed=0, warm_start=None)
     assert r.stop == "complete" and r.complete and r.coverage == 1.0
     assert r.env_steps <= 4096
     state, counts = replay(ws, r.placements)
@@ -165,6 +169,57 @@ def test_warm_start_copies_the_extractor_and_keeps_the_head_fresh() -> None:
     assert r.env_steps >= 64
 
 
+def test_a_training_episode_that_builds_the_target_is_kept() -> None:
+    """keep_sampled: the first training episode that completes the box ends the run before
+    the first evaluation (64 steps), and its sequence replays legal and complete."""
+    ws = small_box()
+    settings = TrainSettings(
+        n_envs=2, n_steps=32, batch_size=32, eval_every_steps=64, max_total_steps=4096
+    )
+    r = train_patch(ws, settings, seed=0, warm_start=None)
+    assert r.stop == "sampled" and r.complete and r.coverage == 1.0
+    assert 0 < r.env_steps <= 64 and r.history == [(r.env_steps, 1.0)]
+    state, counts = replay(ws, r.placements)
+    assert state.complete and counts == r.legal_counts
+    kept = train_patch(ws, dataclasses.replace(settings, keep_sampled=False), 0, None)
+    assert kept.stop != "sampled" and kept.env_steps >= 64
+
+
+def test_resume_continues_the_patch_policy_less_the_banned_rows() -> None:
+    """A repair round's task continues the patch's own policy: the extractor, MLP and value
+    head whole, and the action head's rows of the placements still in the table."""
+    ws = small_box()
+    source = train_patch(ws, TINY, seed=3, warm_start=None)
+    assert source.checkpoint is not None
+    gone = 5
+    banned = (ws.table.cells_xyz(gone),)
+    task = PatchTask(
+        patch_id=0, required=ws.required, allowed=ws.allowed, floor=ws.floor, strategy="rl",
+        train=TINY, banned=banned, resume=source.checkpoint,
+    )  # fmt: skip
+    after = task.workspace()
+    rows = task.resume_rows(after)
+    assert rows is not None and len(after.table) == len(ws.table) - 1
+    assert rows.tolist() == [i for i in range(len(ws.table)) if i != gone]
+    model = make_model(after, TINY, 0, _Anneal(2e-4, 5e-5))
+    load_resume(model, source.checkpoint, rows)
+    donor = MaskablePPO.load(io.BytesIO(source.checkpoint), device="cpu")
+    for module in ("features_extractor", "mlp_extractor", "value_net"):
+        got = getattr(model.policy, module).state_dict()
+        want = getattr(donor.policy, module).state_dict()
+        assert all(torch.equal(got[k], want[k]) for k in got), module
+    assert torch.equal(model.policy.action_net.weight, donor.policy.action_net.weight[rows])
+    assert torch.equal(model.policy.action_net.bias, donor.policy.action_net.bias[rows])
+    # a second ban: the task names the first as the checkpoint's own
+    second = dataclasses.replace(
+        task, banned=(*banned, ws.table.cells_xyz(9)), resume_banned=banned
+    )
+    rows2 = second.resume_rows(second.workspace())
+    assert rows2 is not None and rows2.tolist() == [i for i in range(len(ws.table) - 1) if i != 8]
+    plan = solve_patch(second)
+    assert plan.checkpoint is not None and plan.env_steps >= 64
+
+
 def test_solve_patch_runs_the_rl_strategy_through_this_module() -> None:
     """The contract of ``tasks.solve_patch``: it imports ``TrainSettings`` and ``train_patch``
     from here and reads the result's fields into a ``PatchPlan``."""
@@ -176,7 +231,7 @@ def test_solve_patch_runs_the_rl_strategy_through_this_module() -> None:
         floor=ws.floor,
         strategy="rl",
         seed=0,
-        train=TrainSettings(max_total_steps=2048),
+        train=TrainSettings(max_total_steps=2048, keep_sampled=False),
     )
     plan = solve_patch(task)
     assert plan.strategy == "rl" and plan.complete and plan.coverage == 1.0

@@ -9,6 +9,7 @@ import numpy as np
 
 from services.planner.buildability import CertifyOutcome, RobotSetup, Stance
 from services.planner.executors import OnDone, PatchResult
+from services.planner.learn import TrainSettings
 from services.planner.patches import PATCH_CELLS
 from services.planner.plan import PlanSettings, plan_target
 from services.planner.search import SearchSettings
@@ -91,6 +92,34 @@ def test_an_unstable_placement_is_banned_and_its_patch_planned_again() -> None:
     for s in out.steps:  # the refused placement is not used again
         assert {tuple(c) for c in s.cells.tolist()} != refused_cells
     assert len(calls) == 2
+
+
+def test_a_repair_round_continues_the_patch_policy() -> None:
+    """rl: the round after a refused placement trains on from the patch's own checkpoint (the
+    one that chose it), naming the bans that checkpoint was trained with."""
+    occ = np.zeros((8, 4, 2), dtype=bool)
+    occ[:] = True
+    refused: list[set[tuple[int, ...]]] = []
+
+    def picky(blocks, _stances):  # refuses the first upper-course placement it is shown
+        for k, (block_id, cells) in enumerate(blocks):
+            here = {tuple(c) for c in cells.tolist()}
+            if min(c[2] for c in here) == 1 and (not refused or here in refused):
+                refused[:] = [here]
+                return CertifyOutcome(False, k, (block_id,), 0.0, (k,))
+        return CertifyOutcome(True, None, (), 0.0, ())
+
+    train = TrainSettings(n_envs=2, n_steps=32, batch_size=32, max_total_steps=2048)
+    settings = PlanSettings(
+        strategy="rl", train=train, robots=RobotSetup(mode="none"), repair_rounds=1
+    )
+    executor = InlineExecutor()
+    out = plan_target(_cells(occ), settings, executor, picky)
+    first, retry = executor.tasks[0], executor.tasks[1]
+    assert first.resume is None and len(retry.banned) == 1 and retry.resume_banned == ()
+    assert retry.resume is not None and retry.resume[:2] == b"PK"
+    assert out.solves[0].checkpoint == retry.resume
+    assert out.coverage == 1.0
 
 
 def test_checker_verdicts_come_back_with_the_plan() -> None:
