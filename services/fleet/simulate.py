@@ -1,7 +1,8 @@
 """Fleet simulation: many robots on many structures, on one clock (§5.1.2, §5.1.3).
 
 Every structure of a ``Layout`` is built by its own fleet. Its blocks (a chain as its Table D.1
-members) go to the robot of the nearest stock stripe and are released tier by tier
+members, ordered by the stagger pass as in the twin's build, ``proto.order``) go to the robot
+of the nearest stock stripe and are released tier by tier
 (``services.fleet.partition``). Each robot's cycle for one block, pickup, walk, place, step-on
 in real mode, return, is planned by the twin (its ``cycle`` procedure, injected here as
 ``CyclePlanner``) against the world built so far near the structure, with every other robot's
@@ -69,10 +70,11 @@ from typing import Final, Literal
 
 import numpy as np
 
-from proto.catalog import member_placements, placement_cells
+from proto.catalog import placement_cells
 from proto.fleet import robot_id
 from proto.lattice import HALF_VOXELS_PER_VOXEL
 from proto.messages import BlockPlacement
+from proto.order import expand_chains, stagger_order
 from proto.twin import CycleReply, CycleRequest, CycleStep, StanceState
 from services.fleet.column import (
     ColumnPlan,
@@ -308,8 +310,10 @@ def touching_earlier(units: Sequence[BlockPlacement]) -> list[set[int]]:
     """For each unit, the units before it in the certified order whose plan columns meet its
     own grown by one cell: below it, under its overhang, above its seat, or beside it (a
     lateral snap-fit it may lean on). Robots keep the certified order between such pairs and
-    only reorder blocks that do not touch."""
+    only reorder blocks that do not touch, or, as the tiers must, a block of a higher course
+    the certified order puts first (a stitched order may)."""
     cols = [{(int(c[0]), int(c[1])) for c in block_cells(b)} for b in units]
+    low = [int(block_cells(b)[:, 2].min()) for b in units]
     owner: dict[Column, list[int]] = {}
     for u, cs in enumerate(cols):
         for c in cs:
@@ -317,7 +321,9 @@ def touching_earlier(units: Sequence[BlockPlacement]) -> list[set[int]]:
     out: list[set[int]] = []
     for u, cs in enumerate(cols):
         near = _grow(cs, 1)
-        out.append({v for c in near for v in owner.get(c, ()) if v < u})
+        # an earlier block of a higher tier (its lowest course above this one's) is released
+        # only once this tier is complete, so it cannot come first: the waves reorder them
+        out.append({v for c in near for v in owner.get(c, ()) if v < u and low[v] <= low[u]})
     return out
 
 
@@ -358,12 +364,11 @@ class _Sim:
         """Each shared feed's committed pickups, (start, end)."""
         self.feed_waits = 0
         for s in layout.structures:
-            units: list[BlockPlacement] = []
-            source: list[int] = []
-            for idx, b in enumerate(s.blocks):
-                for name, yaw, anchor in member_placements(b.block, b.yaw_quarter_turns, b.anchor):
-                    units.append(BlockPlacement(block=name, yaw_quarter_turns=yaw, anchor=anchor))
-                    source.append(idx)
+            # chains as their members, in the stagger pass's order (as the twin's build):
+            # interlocking members come straight down only one way round
+            units, source = expand_chains(s.blocks)
+            staggered = stagger_order(units)
+            units, source = [units[u] for u in staggered], [source[u] for u in staggered]
             stripes = stock_stripes(units, len(s.robots), width=column_width(s.climb_column))
             given = {c.robot: c for c in s.columns}
             stripes = [given.get(st.robot, st) for st in stripes]
@@ -852,6 +857,23 @@ class _Sim:
                 copy.tier += 1
                 copy.release_s = max(copy.release_s, copy.tier_end_s)
 
+    def _report_stuck(self) -> None:
+        """Every unit no robot can start (its robots gone, or waiting on blocks that will not
+        come) reported, so that no block is left unaccounted for."""
+        for rob in self.robots:
+            copy = self.copies[rob.copy_id]
+            for wave in copy.waves[copy.tier :]:
+                for u in wave.get(rob.index, ()):
+                    if u in copy.done:
+                        continue
+                    waits = sorted(copy.source[v] for v in copy.deps[u] - copy.done)
+                    self.outcomes[rob.copy_id].failed.append(
+                        (copy.source[u], rob.name, f"never started: it waits on blocks {waits} "
+                         "that were not placed" if waits else "never started: its tier was "
+                         "not released")
+                    )  # fmt: skip
+                    copy.done.add(u)
+
     def run(self) -> None:
         total = sum(len(c.units) for c in self.copies.values())
         for _ in range(total + 2 * len(self.robots) + 1):  # one unit or one drop-out per pass
@@ -862,6 +884,7 @@ class _Sim:
                 and (q := c.waves[c.tier].get(r.index)) and c.ready(q[0])
             ]  # fmt: skip
             if not ready:
+                self._report_stuck()
                 return
             rob = min(ready, key=lambda r: (r.clock_s, r.name))
             copy = self.copies[rob.copy_id]

@@ -386,3 +386,50 @@ def test_a_column_dragged_into_the_structure_climbs_on_the_blocks_it_overlaps(
         assert course[0].block == 3 * k
     assert len(set(placed_cells(inside, "tw"))) == 8 * len(TOWER)
     assert occupancy_clashes(inside.events) == []
+
+
+def one_structure(blocks: list[BlockPlacement], robots: int) -> VillageScene:
+    entry = SceneStructure(id="s", name="s", blocks=blocks, robots=robots, poses=[Pose()])
+    return VillageScene(name="village", structures=[entry])
+
+
+def test_a_chain_is_placed_member_by_member_in_the_stagger_order(client: Client) -> None:
+    """A 2x8x2 chain's second member's lower course lies under the first's overhang: only the
+    stagger pass's order (second member first) lets each come straight down."""
+    chain = BlockPlacement(block="2x8x2-o2-y-chain", yaw_quarter_turns=0, anchor=(0, 0, 0))
+    result = run(client, one_structure([chain], 1))
+    (out,) = result.structures
+    assert out.placements_planned == 2 and out.placed == 2 and not out.failed
+    cells = placed_cells(result, "s")
+    assert sorted(cells) == sorted(tuple(c) for c in block_cells(chain).tolist())
+
+
+def test_an_order_with_a_higher_course_first_builds_every_block(client: Client) -> None:
+    """Two touching 2x4 columns, the first whole before the second (as a stitched order may
+    list them): the second's first course cannot wait on the first's upper courses, which the
+    tiers release only after it, so the build goes course by course and places all six."""
+    columns = [
+        BlockPlacement(block="2x4", yaw_quarter_turns=0, anchor=(i, 0, k))
+        for i in (0, 2)
+        for k in range(3)
+    ]
+    for robots in (1, 2):
+        result = run(client, one_structure(columns, robots))
+        (out,) = result.structures
+        assert out.placed == out.placements_planned == 6 and not out.failed, robots
+        cells = placed_cells(result, "s")
+        assert len(cells) == len(set(cells)) == 48
+
+
+def test_blocks_no_robot_can_start_are_reported_not_lost(
+    client: Client, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Should the order rules ever leave every robot waiting (here two legs made to wait on
+    each other), the build ends with each block left reported, none silently dropped."""
+    monkeypatch.setattr(
+        simulate_module, "touching_earlier", lambda units: [{1}, {0}] + [set()] * (len(units) - 2)
+    )
+    result = run(client, one_structure(LEGS[:2], 1))
+    (out,) = result.structures
+    assert out.placed == 0 and sorted(b for b, _, _ in out.failed) == [0, 1]
+    assert all("never started" in why for _, _, why in out.failed)
