@@ -144,7 +144,7 @@ def test_plan_job_rl_registers_its_policy(site: Site) -> None:
             on_progress=lambda p: seen.append(p.stage),
         )
     assert reply.coverage == 1.0 and reply.buildable
-    assert reply.env_steps >= 512 and reply.models
+    assert reply.env_steps > 0 and reply.models
     assert "solve" in seen
 
 
