@@ -313,11 +313,20 @@ def main() -> int:
         label = f"village ({len(layout.structures)} structures)"
         row(label, layout, 0, judge)
         alone = [run(scene_of([e], 1, kind), False, False, judge).sim_time_s for e in entries]
+        one_by_one = sum(
+            args.copies * run(scene_of([e], 1, kind), False, True, judge).sim_time_s
+            for e in entries
+        )
         village = run(layout, False, False, judge)
         print(
             f"  village in parallel {hms(village.sim_time_s)} against the slowest structure "
             f"alone {hms(max(alone))}; per structure: "
             + ", ".join(f"{s.copy_id} {hms(s.finish_s)}" for s in village.structures)
+        )
+        print(
+            "  (the row's sequential columns keep the structures side by side, one robot of "
+            f"each at a time; every structure one after another, one robot at a time: "
+            f"{hms(one_by_one)})"
         )
     if totals[1]:
         cost_model(totals[0], totals[1], args.out)
