@@ -312,8 +312,9 @@ def touching_earlier(units: Sequence[BlockPlacement]) -> list[set[int]]:
     lateral snap-fit it may lean on). Robots keep the certified order between such pairs and
     only reorder blocks that do not touch, or, as the tiers must, a block of a higher course
     the certified order puts first (a stitched order may)."""
-    cols = [{(int(c[0]), int(c[1])) for c in block_cells(b)} for b in units]
-    low = [int(block_cells(b)[:, 2].min()) for b in units]
+    cells = [block_cells(b) for b in units]
+    cols = [{(int(c[0]), int(c[1])) for c in cs} for cs in cells]
+    low = [int(cs[:, 2].min()) for cs in cells]
     owner: dict[Column, list[int]] = {}
     for u, cs in enumerate(cols):
         for c in cs:
@@ -867,11 +868,12 @@ class _Sim:
                     if u in copy.done:
                         continue
                     waits = sorted(copy.source[v] for v in copy.deps[u] - copy.done)
-                    self.outcomes[rob.copy_id].failed.append(
-                        (copy.source[u], rob.name, f"never started: it waits on blocks {waits} "
-                         "that were not placed" if waits else "never started: its tier was "
-                         "not released")
-                    )  # fmt: skip
+                    why = (
+                        f"never started: it waits on blocks {waits} that were not placed"
+                        if waits
+                        else "never started: its tier was not released"
+                    )
+                    self.outcomes[rob.copy_id].failed.append((copy.source[u], rob.name, why))
                     copy.done.add(u)
 
     def run(self) -> None:

@@ -460,11 +460,10 @@ def train_patch(
             learn_s += time.perf_counter() - t_learn
             if callback.sampled is not None:
                 sampled = replay(eval_env, callback.sampled)
-                if sampled.complete:
-                    history.append((int(model.num_timesteps), sampled.coverage))
-                    best, halted = sampled, "sampled"
-                    break
-                callback.sampled = None  # (cannot happen: the env's own episode)
+                assert sampled.complete, "a training episode that completed replays incomplete"
+                history.append((int(model.num_timesteps), sampled.coverage))
+                best, halted = sampled, "sampled"
+                break
             rollout = evaluate(model, eval_env)
             history.append((int(model.num_timesteps), rollout.coverage))
             if rollout.coverage > best.coverage:

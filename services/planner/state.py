@@ -51,6 +51,13 @@ class Workspace:
         return counts
 
 
+def table_without(table: PlacementTable, banned: Sequence[NDArray[np.int64]]) -> PlacementTable:
+    """``table`` less the placements whose cells are ``banned`` ((k, 3) local cells each; a
+    ban the table does not hold is ignored)."""
+    rows = [r for r in (table.index_of(c) for c in banned) if r is not None]
+    return table.without(np.asarray(rows, dtype=np.int64)) if rows else table
+
+
 def workspace(
     required: NDArray[np.bool_],
     allowed: NDArray[np.bool_] | None = None,
@@ -65,10 +72,7 @@ def workspace(
     allowed = required.copy() if allowed is None else np.asarray(allowed, dtype=bool) | required
     W = required.shape[0]
     floor = np.ones((W, W), dtype=bool) if floor is None else np.asarray(floor, dtype=bool)
-    table = placement_table(allowed)
-    rows = [r for r in (table.index_of(c) for c in banned) if r is not None]
-    if rows:
-        table = table.without(np.asarray(rows, dtype=np.int64))
+    table = table_without(placement_table(allowed), banned)
     parity = ~np.any(allowed & ~required, axis=(0, 1))
     return Workspace(required, allowed, floor, table, mask_tables(table), parity)
 

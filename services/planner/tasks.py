@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from proto.catalog import PLANNER_BLOCK_NAMES, placement_cells
 from services.planner.placements import Funnel, placement_table
 from services.planner.search import SearchSettings, search_plan
-from services.planner.state import Workspace, workspace
+from services.planner.state import Workspace, table_without, workspace
 
 if TYPE_CHECKING:
     from services.planner.learn import TrainSettings
@@ -54,19 +54,18 @@ class PatchTask:
     def workspace(self) -> Workspace:
         return workspace(self.required, self.allowed, self.floor, self.banned)
 
-    def resume_rows(self, ws: Workspace) -> NDArray[np.int64] | None:
-        """For each row of ``ws.table``, its row in the table ``resume`` was trained on; None
-        when there is nothing to resume or a row is missing there."""
+    def resumed(self, ws: Workspace) -> tuple[bytes, NDArray[np.int64]] | None:
+        """``resume`` and, for each row of ``ws.table`` (this task's workspace), its row in
+        the table ``resume`` was trained on (``ws``'s placements less ``resume_banned``, which
+        holds every row of ``ws.table``); None when there is nothing to resume or a row is
+        missing there."""
         if self.resume is None:
             return None
-        before = placement_table(self.allowed | self.required)
-        gone = [r for r in (before.index_of(c) for c in self.resume_banned) if r is not None]
-        if gone:
-            before = before.without(np.asarray(gone, dtype=np.int64))
+        before = table_without(placement_table(ws.allowed), self.resume_banned)
         rows = [before.index_of(ws.table.cells_xyz(i)) for i in range(len(ws.table))]
         if any(r is None for r in rows):
             return None
-        return np.asarray(rows, dtype=np.int64)
+        return self.resume, np.asarray(rows, dtype=np.int64)
 
 
 @dataclass(frozen=True)
@@ -146,9 +145,9 @@ def solve_patch(task: PatchTask) -> PatchPlan:
         )  # fmt: skip
     from services.planner.learn import TrainSettings, train_patch
 
-    rows = task.resume_rows(ws)
-    resume = None if rows is None or task.resume is None else (task.resume, rows)
-    result = train_patch(ws, task.train or TrainSettings(), task.seed, task.warm_start, resume)
+    result = train_patch(
+        ws, task.train or TrainSettings(), task.seed, task.warm_start, task.resumed(ws)
+    )
     return plan_from_rows(
         task, ws, result.placements, result.coverage, result.complete, result.stop,
         result.legal_counts, time.perf_counter() - t0, env_steps=result.env_steps,

@@ -198,8 +198,10 @@ def test_resume_continues_the_patch_policy_less_the_banned_rows() -> None:
         train=TINY, banned=banned, resume=source.checkpoint,
     )  # fmt: skip
     after = task.workspace()
-    rows = task.resume_rows(after)
-    assert rows is not None and len(after.table) == len(ws.table) - 1
+    resumed = task.resumed(after)
+    assert resumed is not None and resumed[0] == source.checkpoint
+    rows = resumed[1]
+    assert len(after.table) == len(ws.table) - 1
     assert rows.tolist() == [i for i in range(len(ws.table)) if i != gone]
     model = make_model(after, TINY, 0, _Anneal(2e-4, 5e-5))
     load_resume(model, source.checkpoint, rows)
@@ -214,8 +216,9 @@ def test_resume_continues_the_patch_policy_less_the_banned_rows() -> None:
     second = dataclasses.replace(
         task, banned=(*banned, ws.table.cells_xyz(9)), resume_banned=banned
     )
-    rows2 = second.resume_rows(second.workspace())
-    assert rows2 is not None and rows2.tolist() == [i for i in range(len(ws.table) - 1) if i != 8]
+    resumed2 = second.resumed(second.workspace())
+    assert resumed2 is not None
+    assert resumed2[1].tolist() == [i for i in range(len(ws.table) - 1) if i != 8]
     plan = solve_patch(second)
     assert plan.checkpoint is not None and plan.env_steps >= 64
 
