@@ -2,18 +2,25 @@
 
 **Stock stripes.** A structure's robots draw from stock stripes around its footprint: the
 front/back pair first (the -x and +x faces), then the left/right bands (-y, +y), then a second
-stripe on each face and so on, the stripes of one face spread evenly along it. A stripe is the
-footprint of the climb column a robot stands on to pick up, flush against the face: two cells
-deep and ``width`` cells along the face (Fig. 5.3d's 2x4 pedestal and column, or the twin's own
-2x2 pad; ``services.fleet.column``). A stripe may also be given (a column dragged anywhere,
-into the structure too, §5.1.2).
+stripe on each face and so on, each face split into equal spans, one per stripe on it. A stripe
+is the footprint of the climb column a robot stands on to pick up, flush against the face: two
+cells deep and ``width`` cells along the face (Fig. 5.3d's 2x4 pedestal and column, or the
+twin's own 2x2 pad; ``services.fleet.column``). Within its span a stripe stands where its
+column can rise highest (``climb_limit``), the nearest such place to the span's centre: a face
+is the footprint's bounding box, and the structure may touch it only here and there (a cart's
+wheels, a tower under a cantilever's arm), so a stripe at the centre of the face can stand
+where nothing rises beside it and its robot would never leave the ground. A face whose every
+place keeps the column where the bare ground would (nothing rises beside it) is skipped for
+the next face, in the given order, where the structure does lift a column and another stripe
+fits, its robot having no work above its start there; where no face is such, it keeps its
+own. A stripe may also be given (a column dragged anywhere, into the structure too, §5.1.2).
 
 **Partition.** Every block goes to the robot of the nearest stripe: the plan distance, in
 cells, from the block's footprint centre to the stripe's pad centre (ties to the lower robot
-index), among the stripes whose pad can rise to the block's course (a pad is raised by climb
-plates dropped from the structure beside it, so a face with nothing built near it keeps its
-robot on the ground). No rule is authored per structure: move a robot to another face and the
-partition re-evaluates (§5.1.2).
+index), among the stripes whose pad can rise to the block's course (a pad stands at its
+start, two courses on a pre-placed pedestal, and is raised by climb plates dropped from the
+structure beside it, so a column with nothing built near it stays at its start). No rule is
+authored per structure: move a robot to another face and the partition re-evaluates (§5.1.2).
 
 **Gated waves.** Blocks are grouped into tiers by their lowest course; tier k is released only
 once tier k - 1 is complete (Fig. 5.3c), so no robot builds itself into a dead end above work
@@ -92,36 +99,88 @@ def footprint(blocks: Sequence[BlockPlacement]) -> tuple[int, int, int, int]:
     return int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1])
 
 
+def _stripe_at(
+    robot: int, face: Face, along: int, width: int, box: tuple[int, int, int, int]
+) -> Stripe:
+    """The stripe flush against ``face`` of the footprint ``box`` whose minimum corner along
+    the face is ``along``."""
+    i0, j0, i1, j1 = box
+    if face == "-x":
+        return Stripe(robot, face, i0 - PAD_CELLS, along, width)
+    if face == "+x":
+        return Stripe(robot, face, i1 + 1, along, width)
+    if face == "-y":
+        return Stripe(robot, face, along, j0 - PAD_CELLS, width)
+    return Stripe(robot, face, along, j1 + 1, width)
+
+
+def _place_on_face(
+    courses: Mapping[Column, set[int]],
+    robot: int,
+    face: Face,
+    slot: int,
+    n: int,
+    width: int,
+    box: tuple[int, int, int, int],
+    start_level: int,
+) -> Stripe:
+    """Slot ``slot`` of ``n`` on ``face``: the place centred in the slot's span of the face,
+    unless another place wholly inside the span lets its column rise higher (``climb_limit``);
+    then, of the places that rise highest, the one with the most structure flush against it
+    (``_flush_cells``), then the nearest to the centre (the lower corner on a tie). The
+    centred place where the span is narrower than the stripe."""
+    i0, j0, i1, j1 = box
+    lo, hi = (j0, j1) if face in ("-x", "+x") else (i0, i1)
+    length = hi - lo + 1
+    centre = lo + length * (2 * slot + 1) // (2 * n) - width // 2
+    first, last = lo + length * slot // n, lo + length * (slot + 1) // n - width
+    if last < first:
+        return _stripe_at(robot, face, centre, width, box)
+
+    def rank(a: int) -> tuple[int, bool, int, int, int]:
+        st = _stripe_at(robot, face, a, width, box)
+        limit = climb_limit(courses, st, start_level)
+        return limit, a == centre, _flush_cells(courses, st), -abs(a - centre), -a
+
+    return _stripe_at(robot, face, max(range(first, last + 1), key=rank), width, box)
+
+
 def stock_stripes(
     blocks: Sequence[BlockPlacement],
     robots: int,
     faces: Sequence[Face] = FACE_ORDER,
     width: int = PAD_CELLS,
+    start_level: int = 0,
 ) -> list[Stripe]:
-    """One stripe per robot (module docstring): robot r on face ``faces[r % len(faces)]``,
-    the stripes of one face at equal spacing along it, each ``width`` cells along it."""
+    """One stripe per robot (module docstring): robot r on face ``faces[r % len(faces)]``, or,
+    where the structure lets no column there rise higher than the bare ground does from
+    ``start_level`` (the columns' top at t = 0, voxels) or the face has no room for another
+    stripe, the next face in ``faces`` that does and has (its own where none); each face's
+    stripes in equal spans along it, each ``width`` cells along it and where its column rises
+    highest in its span (``_place_on_face``)."""
     if robots < 1:
         raise ValueError(f"a fleet needs at least one robot, not {robots}")
-    i0, j0, i1, j1 = footprint(blocks)
-    per_face = {f: [r for r in range(robots) if faces[r % len(faces)] == f] for f in faces}
+    box = footprint(blocks)
+    courses = _courses(blocks)
+
+    def rises(face: Face) -> bool:  # the structure lifts it above the bare ground's rise
+        best = _place_on_face(courses, 0, face, 0, 1, width, box, start_level)
+        return climb_limit(courses, best, start_level) > climb_limit({}, best, start_level)
+
+    def room(face: Face) -> int:  # stripes that fit side by side along the face
+        i0, j0, i1, j1 = box
+        return max(1, ((j1 - j0 + 1) if face in ("-x", "+x") else (i1 - i0 + 1)) // width)
+
+    rising = {f: rises(f) for f in faces}
+    members: dict[Face, list[int]] = {f: [] for f in faces}
+    for r in range(robots):
+        turn = [faces[(r + n) % len(faces)] for n in range(len(faces))]
+        face = next((f for f in turn if rising[f] and len(members[f]) < room(f)), turn[0])
+        members[face].append(r)
     out: list[Stripe] = []
-    for face, members in per_face.items():
-        n = len(members)
-        for slot, r in enumerate(members):
-            if face in ("-x", "+x"):  # along j
-                lo, hi = j0, j1
-            else:
-                lo, hi = i0, i1
-            # the slot's centre along the face, as a pad's minimum corner
-            along = lo + (hi - lo + 1) * (2 * slot + 1) // (2 * n) - width // 2
-            if face == "-x":
-                out.append(Stripe(r, face, i0 - PAD_CELLS, along, width))
-            elif face == "+x":
-                out.append(Stripe(r, face, i1 + 1, along, width))
-            elif face == "-y":
-                out.append(Stripe(r, face, along, j0 - PAD_CELLS, width))
-            else:
-                out.append(Stripe(r, face, along, j1 + 1, width))
+    for face, rs in members.items():
+        for slot, r in enumerate(rs):
+            out.append(_place_on_face(courses, r, face, slot, len(rs), width, box, start_level))
     return sorted(out, key=lambda s: s.robot)
 
 
@@ -131,39 +190,79 @@ def block_centre(b: BlockPlacement) -> tuple[float, float]:
     return float(cells[:, 0].mean()) + 0.5, float(cells[:, 1].mean()) + 0.5
 
 
-def climb_limits(blocks: Sequence[BlockPlacement], stripes: Sequence[Stripe]) -> dict[int, int]:
-    """For each stripe's robot, the highest course its pad can rise to: a climb plate at
-    course c is dropped by the robot standing on the structure beside the pad at course c or
-    c + 1, so the pad rises past c only where the structure has a cell of course c or c + 1
-    within ``CLIMB_REACH_CELLS`` of the pad."""
+def _courses(blocks: Sequence[BlockPlacement]) -> dict[Column, set[int]]:
+    """Plan cell -> the courses the blocks fill in it."""
     courses: dict[Column, set[int]] = {}
     for b in blocks:
         for i, j, k in placement_cells(b.block, b.yaw_quarter_turns, b.anchor).tolist():
             courses.setdefault((i, j), set()).add(k)
-    out: dict[int, int] = {}
+    return courses
+
+
+def _near(courses: Mapping[Column, set[int]], stripe: Stripe) -> list[int]:
+    """The courses of every structure cell within ``CLIMB_REACH_CELLS`` of the stripe's pad,
+    one entry per cell."""
     r = CLIMB_REACH_CELLS
-    for s in stripes:
-        near: set[int] = set()
-        di, dj = s.size_cells
-        for i in range(s.pad_i - r, s.pad_i + di + r):
-            for j in range(s.pad_j - r, s.pad_j + dj + r):
-                near |= courses.get((i, j), set())
-        k = 0
-        while k in near or k + 1 in near:
-            k += 1
-        out[s.robot] = k
-    return out
+    di, dj = stripe.size_cells
+    return [
+        k
+        for i in range(stripe.pad_i - r, stripe.pad_i + di + r)
+        for j in range(stripe.pad_j - r, stripe.pad_j + dj + r)
+        for k in courses.get((i, j), ())
+    ]
+
+
+def climb_limit(courses: Mapping[Column, set[int]], stripe: Stripe, start_level: int = 0) -> int:
+    """The highest course a stripe's pad can rise to from ``start_level`` (its top at t = 0,
+    voxels): a climb plate at course c raises it past c, and the plate is dropped (drop -1 or
+    0, ``services.twin.build.PLATE_DROP_HEIGHTS``) by the robot standing with its soles at c
+    or c + 1, on the ground (c = 0) or on a structure cell of course c - 1 or c within
+    ``CLIMB_REACH_CELLS`` of the pad. ``courses``: plan cell -> the courses filled there."""
+    near = {-1, *_near(courses, stripe)}  # -1: the ground
+    k = start_level
+    while k - 1 in near or k in near:
+        k += 1
+    return k
+
+
+def _flush_cells(courses: Mapping[Column, set[int]], stripe: Stripe) -> int:
+    """Structure cells (one per course) flush against the stripe's column, across the face:
+    where Fig. 5.3d's pedestal stands against the structure, which the robot builds from the
+    column top and steps onto to drop the next climb plate."""
+    di, dj = stripe.size_cells
+    i, j = stripe.pad_i, stripe.pad_j
+    row = {
+        "-x": [(i + di, j + b) for b in range(dj)],
+        "+x": [(i - 1, j + b) for b in range(dj)],
+        "-y": [(i + a, j + dj) for a in range(di)],
+        "+y": [(i + a, j - 1) for a in range(di)],
+    }[stripe.face]
+    return sum(len(courses.get(c, ())) for c in row)
+
+
+def climb_limits(
+    blocks: Sequence[BlockPlacement],
+    stripes: Sequence[Stripe],
+    start_levels: Mapping[int, int] | None = None,
+) -> dict[int, int]:
+    """For each stripe's robot, the highest course its pad can rise to (``climb_limit``);
+    ``start_levels``: robot -> its pad's top at t = 0 (default 0, the ground)."""
+    courses = _courses(blocks)
+    starts = start_levels or {}
+    return {s.robot: climb_limit(courses, s, starts.get(s.robot, 0)) for s in stripes}
 
 
 def partition(
     blocks: Sequence[BlockPlacement],
     stripes: Sequence[Stripe],
     fixed: Mapping[int, int] | None = None,
+    start_levels: Mapping[int, int] | None = None,
 ) -> list[int]:
     """For each block, the robot of the nearest stripe whose pad can rise to the block's top
-    course (``climb_limits``; the nearest of all where none can), ties to the lower index;
-    ``fixed``: block index -> robot, blocks whose robot is given (a column's own blocks)."""
-    limits = climb_limits(blocks, stripes)
+    course (``climb_limits`` from ``start_levels``; the nearest of all where none can), ties to
+    the lower index; ``fixed``: block index -> robot, blocks whose robot is given (a column's
+    own blocks)."""
+    limits = climb_limits(blocks, stripes, start_levels)
     fixed = fixed or {}
     out: list[int] = []
     for n, b in enumerate(blocks):

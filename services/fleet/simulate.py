@@ -55,8 +55,14 @@ it was carrying included, re-auctioned. Either way the remaining blocks go, by a
 robots of the structure still working: each block to the lowest bid, a robot's bid being its
 distance to the block (the nearest stock stripe) plus the time until it is free.
 
-A block whose cycle the twin cannot plan is reported with the twin's reason and the build goes
-on. Pure module: no zenoh; the planner is a function.
+**Handing on** (§7.2-7.3's dynamic reassignment again). A robot stands where it stands: a
+block its twin cycle cannot place from its column (no family validates from a stance it can
+walk to, no stance with a walk home), or one its column cannot rise to (a climb plate no
+stance can drop, ``StructureOutcome.column_stops``), may well be placeable by a robot on
+another face. Such a block goes, by the same auction, to the lowest bidder among the
+structure's working robots that have not tried it, in its own tier, the certified order kept;
+only a block every working robot has tried is reported, with the last one's reason (the
+twin's), and the build goes on. Pure module: no zenoh; the planner is a function.
 """
 
 from __future__ import annotations
@@ -77,6 +83,7 @@ from proto.messages import BlockPlacement
 from proto.order import expand_chains, stagger_order
 from proto.twin import CycleReply, CycleRequest, CycleStep, StanceState
 from services.fleet.column import (
+    PEDESTAL_COURSES,
     ColumnPlan,
     column_first,
     column_stance,
@@ -242,6 +249,11 @@ class StructureOutcome:
     """Half-voxel steps its robots' elevators made, up and down."""
     elevator_wait_s: float = 0.0
     """Time cycles waited for their block to come up the column."""
+    column_stops: list[tuple[str, int, str]] = field(default_factory=list)
+    """(robot, course, reason): columns that stopped rising, a climb plate at that course
+    not placed (the robot's blocks above it handed on, module docstring)."""
+    handed_on: int = 0
+    """Blocks a robot could not place and handed on to another (module docstring)."""
 
 
 @dataclass(frozen=True)
@@ -296,6 +308,8 @@ class _Copy:
     """For each unit, the earlier units (certified order) it touches (``touching_earlier``)."""
     done: set[int] = field(default_factory=set)
     """Units planned (placed or reported)."""
+    tried: dict[int, set[int]] = field(default_factory=dict)
+    """Units -> the robots (indices) that could not place them (handing on)."""
     not_before: dict[int, float] = field(default_factory=dict)
     """Units re-auctioned from a stalled robot: none starts before the stall was detected."""
     standing: list[tuple[float, float, str, StanceState]] = field(default_factory=list)
@@ -346,6 +360,8 @@ class _Sim:
     ) -> None:
         stall_s = stall_s or {}
         self.stalls = 0
+        self.last_reason = ""
+        """Why the last cycle, or climb, that failed did (``run`` reports or hands it on)."""
         self.planner = planner
         self.judge = judge
         self.stance_rejections = 0
@@ -370,7 +386,10 @@ class _Sim:
             units, source = expand_chains(s.blocks)
             staggered = stagger_order(units)
             units, source = [units[u] for u in staggered], [source[u] for u in staggered]
-            stripes = stock_stripes(units, len(s.robots), width=column_width(s.climb_column))
+            start = PEDESTAL_COURSES if s.climb_column == "pedestal" else 0
+            stripes = stock_stripes(
+                units, len(s.robots), width=column_width(s.climb_column), start_level=start
+            )
             given = {c.robot: c for c in s.columns}
             stripes = [given.get(st.robot, st) for st in stripes]
             plans = plan_columns(units, stripes, s.climb_column)
@@ -379,7 +398,8 @@ class _Sim:
             units, source = [units[u] for u in order], [source[u] for u in order]
             new_index = {old: new for new, old in enumerate(order)}
             owner_of = {new_index[u]: r for u, r in owner_of.items()}
-            owners = partition(units, stripes, fixed=owner_of)
+            starts = {r: plan.start_level for r, plan in plans.items()}
+            owners = partition(units, stripes, fixed=owner_of, start_levels=starts)
             waves = [{r: deque(q) for r, q in w.queues.items()} for w in gated_waves(units, owners)]
             i0, j0, i1, j1 = s.footprint
             m = WORLD_MARGIN_CELLS
@@ -535,11 +555,13 @@ class _Sim:
         idx: int | None,
         home: StanceState | None = None,
         fallback: StanceState | None = None,
+        report: bool = True,
     ) -> bool | Literal["stalled"] | None:
         """Plan, schedule and record one cycle, ending at ``home`` (default where it started;
         a column stance: the robot's column top is that stance's level once the block is
         down), or at ``fallback`` where the twin finds no cycle to ``home``; False if the twin
-        found none, None if it would start at or after the robot's drop-out time (nothing
+        found none (its reason in ``last_reason``, and in the outcome's ``failed`` if
+        ``report``), None if it would start at or after the robot's drop-out time (nothing
         recorded: the robot drops), "stalled" if the robot stalls before it places the block
         (the moves before the stall recorded, its body left where they took it; the block
         still to be placed)."""
@@ -567,7 +589,9 @@ class _Sim:
                 reply = self.planner(self._request(rob, block, support, home, barred))
                 self.cycles += 1
             if reply.status != "planned":
-                out.failed.append((block_idx, rob.name, reply.reason))
+                self.last_reason = reply.reason
+                if report:
+                    out.failed.append((block_idx, rob.name, reply.reason))
                 return False
             start, deferred, waits, res = self._schedule(rob, reply, earliest)
             if rob.drop_s is not None and start >= rob.drop_s:
@@ -578,10 +602,10 @@ class _Sim:
             self.stance_rejections += 1
             barred.append(bad)
             if attempt == STANCE_RETRIES:
-                out.failed.append(
-                    (block_idx, rob.name, "every cycle found stands the robot where the "
-                     "structure does not carry it (stability service)")
-                )  # fmt: skip
+                self.last_reason = ("every cycle found stands the robot where the structure "
+                                    "does not carry it (stability service)")  # fmt: skip
+                if report:
+                    out.failed.append((block_idx, rob.name, self.last_reason))
                 return False
         steps = list(reply.steps)
         stall = rob.stall_s
@@ -758,28 +782,40 @@ class _Sim:
         by course: the plates that close what the structure leaves open (``ColumnPlan.plates``;
         the blocks a dragged column reclassified are placed in their own tiers, first), each
         cycle ending on the column top it made. As ``run_cycle`` answers (None: a plate would
-        start after the robot drops out); False, reported, where a course stays open."""
+        start after the robot drops out); False where a course stays open: the column stops
+        there for this block (``StructureOutcome.column_stops``; why in ``last_reason``; a
+        later block tries again, the world having changed)."""
         copy = self.copies[rob.copy_id]
+        out = self.outcomes[rob.copy_id]
         while rob.pad_top < k_top:
             course = rob.pad_top
             plates = rob.column.plates(course) if rob.column is not None else []
             for plate in plates:
                 cells = {(int(i), int(j), int(k)) for i, j, k in block_cells(plate).tolist()}
                 level = next_level(rob.stripe, copy.cells | cells, rob.pad_top)
-                done = self.run_cycle(rob, plate, None, column_stance(rob.stripe, level))
+                done = self.run_cycle(
+                    rob, plate, None, column_stance(rob.stripe, level), report=False
+                )
+                if done is False:
+                    self._stop_column(rob, out, course, self.last_reason)
+                    return False
                 if done is not True:
                     return done
                 if rob.body is not None:  # it stalled on the way back from the plate
                     return "stalled"
             level = next_level(rob.stripe, copy.cells, course)
             if level <= course:
-                self.outcomes[rob.copy_id].failed.append(
-                    (None, rob.name, f"its climb column stays open at course {course}: the "
-                     "structure blocks that close it are not placed")
-                )  # fmt: skip
+                self._stop_column(
+                    rob, out, course, "the structure blocks that close it are not placed"
+                )
                 return False
             rob.pad_top = max(rob.pad_top, level)  # the structure closed it, or its plates did
         return True
+
+    def _stop_column(self, rob: FleetRobot, out: StructureOutcome, course: int, why: str) -> None:
+        """The robot's column could not rise past ``course`` (``raise_pad``)."""
+        out.column_stops.append((rob.name, course, why))
+        self.last_reason = f"its climb plate could not be placed at course {course}: {why}"
 
     def _climb_for(
         self, rob: FleetRobot, copy: _Copy, u: int
@@ -843,6 +879,30 @@ class _Sim:
                 q.clear()
                 q.extend(ordered)
 
+    def _hand_on(self, copy: _Copy, rob: FleetRobot, u: int) -> bool:
+        """Unit ``u``, which ``rob`` could not place, to the lowest bidder among the copy's
+        working robots that have not tried it, in the current tier (module docstring); False,
+        nothing changed, where there is none. A unit a column reclassified stays its column's
+        robot's."""
+        tried = copy.tried.setdefault(u, set())
+        tried.add(rob.index)
+        if copy.column_owner.get(u) is not None:
+            return False
+        able = [
+            o for o in self.robots
+            if o.copy_id == rob.copy_id and o.alive and o.index not in tried
+        ]  # fmt: skip
+        if not able:
+            return False
+        owner = min(able, key=lambda o: (self._bid(o, copy.units[u]), o.index))
+        queue = copy.waves[copy.tier].setdefault(owner.index, deque())
+        queue.append(u)
+        ordered = sorted(queue)  # the certified order within the tier
+        queue.clear()
+        queue.extend(ordered)
+        self.outcomes[rob.copy_id].handed_on += 1
+        return True
+
     @staticmethod
     def _bid(rob: FleetRobot, block: BlockPlacement) -> float:
         """A robot's price for a block, seconds: its distance to the block (from its stock
@@ -878,7 +938,8 @@ class _Sim:
 
     def run(self) -> None:
         total = sum(len(c.units) for c in self.copies.values())
-        for _ in range(total + 2 * len(self.robots) + 1):  # one unit or one drop-out per pass
+        # one unit, one hand-on (at most one per robot and unit) or one drop-out per pass
+        for _ in range(total * (len(self.robots) + 1) + 2 * len(self.robots) + 1):
             self._advance_tiers()
             ready = [
                 r for r in self.robots
@@ -897,7 +958,11 @@ class _Sim:
             u = queue.popleft()
             b = copy.units[u]
             raised, home, fallback = self._climb_for(rob, copy, u)
-            done = self.run_cycle(rob, b, u, home, fallback) if raised is True else raised
+            done = (
+                self.run_cycle(rob, b, u, home, fallback, report=False)
+                if raised is True
+                else raised
+            )
             if done is None:  # it would start after the robot drops out
                 queue.appendleft(u)
                 self._drop(rob)
@@ -909,14 +974,16 @@ class _Sim:
                     copy.done.add(u)
                 self._drop(rob, detect_s=rob.clock_s + HEARTBEAT_TIMEOUT_S)
                 continue
+            if done is False and self._hand_on(copy, rob, u):
+                continue
             copy.done.add(u)
             if done is True and copy.column_owner.get(u) == rob.index:
                 out = self.outcomes[rob.copy_id]
                 if copy.source[u] not in out.reclassified:
                     out.reclassified.append(copy.source[u])
-            if raised is not True:
+            if done is False:
                 self.outcomes[rob.copy_id].failed.append(
-                    (copy.source[u], rob.name, "its climb plate could not be placed")
+                    (copy.source[u], rob.name, self.last_reason)
                 )
 
 

@@ -433,3 +433,26 @@ def test_blocks_no_robot_can_start_are_reported_not_lost(
     (out,) = result.structures
     assert out.placed == 0 and sorted(b for b, _, _ in out.failed) == [0, 1]
     assert all("never started" in why for _, _, why in out.failed)
+
+
+CANTILEVER_HALF = [  # the bench's half cantilever: a 2x4 tower, its arm at courses 6-7 to +x
+    *(BlockPlacement(block="2x4", yaw_quarter_turns=0, anchor=(0, 0, k)) for k in range(7)),
+    BlockPlacement(block="2x4x2-o2-y", yaw_quarter_turns=1, anchor=(0, 0, 6)),
+    BlockPlacement(block="2x4x2-o2-y", yaw_quarter_turns=1, anchor=(0, 2, 6)),
+    BlockPlacement(block="2x4", yaw_quarter_turns=0, anchor=(4, 0, 7)),
+]
+
+
+def test_a_block_one_robot_cannot_place_is_handed_on_to_one_that_can(client: Client) -> None:
+    """Two robots on the half cantilever: the +x face stands under the arm, where no column
+    leaves its pedestal, so the second robot takes the -y face beside the tower. Its column
+    there cannot rise either (no stance drops its first climb plate, ``column_stops``), and
+    the blocks it was given are not reported while the other robot has not tried them: they
+    are handed on, and every block is placed exactly once."""
+    result = run(client, one_structure(CANTILEVER_HALF, 2))
+    (out,) = result.structures
+    assert out.handed_on > 0 and {robot for robot, _, _ in out.column_stops} == {"s:1"}
+    assert out.placed == out.placements_planned == len(CANTILEVER_HALF) and not out.failed
+    cells = placed_cells(result, "s")
+    assert len(cells) == len(set(cells)) == sum(len(block_cells(b)) for b in CANTILEVER_HALF)
+    assert occupancy_clashes(result.events) == []

@@ -7,6 +7,8 @@ import pytest
 from proto.messages import BlockPlacement
 from services.fleet.partition import (
     PAD_CELLS,
+    Stripe,
+    climb_limit,
     climb_limits,
     footprint,
     gated_waves,
@@ -97,8 +99,59 @@ def test_a_block_goes_to_a_robot_whose_column_can_climb_to_it() -> None:
     arm = BlockPlacement(block="2x4", yaw_quarter_turns=1, anchor=(2, 0, 3))
     blocks = [*column, arm]
     stripes = stock_stripes(blocks, 2, faces=("-x", "+x"))
-    assert climb_limits(blocks, stripes) == {0: 4, 1: 0}
+    # a plate at course c from soles at c or c + 1: the ground lifts the +x pad one course
+    assert climb_limits(blocks, stripes) == {0: 5, 1: 1}
     owners = partition(blocks, stripes)
     assert owners == [0, 0, 0, 0, 0]
     ground = BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(4, 0, 0))
     assert partition([*blocks, ground], stripes)[-1] == 1  # on the ground: the nearest robot
+
+
+CANTILEVER = [  # a 2x2 column four courses high at -x, its arm over empty ground toward +x
+    *(BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(0, 0, k)) for k in range(4)),
+    BlockPlacement(block="2x4", yaw_quarter_turns=1, anchor=(2, 0, 3)),
+]
+CART = [  # two wheels on the -y edge, a deck on a beam from course 2 (the gap between them)
+    *(BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(i, 0, k))
+      for k in range(3) for i in (0, 10)),
+    *(BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(i, 2, k))
+      for k in range(2, 4) for i in range(0, 12, 2)),
+]  # fmt: skip
+
+
+def test_a_pedestal_column_starts_two_courses_up_whatever_stands_beside_it() -> None:
+    """A column with nothing built beside it stays at its start: the ground for the twin's
+    pad (one plate, dropped from the ground), two courses for a pre-placed pedestal."""
+    stripes = stock_stripes(CANTILEVER, 2, faces=("-x", "+x"), width=4, start_level=2)
+    assert climb_limits(CANTILEVER, stripes, {0: 2, 1: 2}) == {0: 5, 1: 2}
+    assert climb_limits(CANTILEVER, stripes) == {0: 5, 1: 1}
+
+
+def test_a_stripe_slides_along_its_face_to_where_its_column_can_rise() -> None:
+    """The -y face's centre is the gap between the wheels, where nothing is built below
+    course 2: a column there stays on its pedestal. The stripe stands flush against a wheel
+    instead, from whose courses its climb plates drop, and its robot gets the blocks it can
+    reach there."""
+    (s,) = stock_stripes(CART, 1, faces=("-y",), width=4, start_level=2)
+    courses: dict[tuple[int, int], set[int]] = {}
+    for b in CART:
+        for i, j, k in block_cells(b).tolist():
+            courses.setdefault((i, j), set()).add(k)
+    centred = Stripe(0, "-y", 4, -2, 4)  # the old place: the face's centre
+    assert climb_limit(courses, centred, 2) == 2
+    assert s.face == "-y" and s.pad_j == -2 and climb_limit(courses, s, 2) == 4
+    wheels = {(i, 0) for i in (0, 1, 10, 11)}
+    assert {(i, s.pad_j + PAD_CELLS) for i in range(s.pad_i, s.pad_i + 4)} & wheels  # flush
+    owners = partition(CART, [s], start_levels={0: 2})
+    assert owners == [0] * len(CART)
+
+
+def test_a_face_nothing_rises_beside_goes_to_the_next_face_that_does() -> None:
+    """The cantilever's +x face stands under the arm: no column there leaves its pedestal,
+    so the second robot of two takes the -y face, beside the column, and gets work there."""
+    stripes = stock_stripes(CANTILEVER, 2, width=4, start_level=2)
+    assert [s.face for s in stripes] == ["-x", "-y"]
+    assert climb_limits(CANTILEVER, stripes, {0: 2, 1: 2}) == {0: 5, 1: 5}
+    assert not stripes[0].columns & stripes[1].columns
+    # with only the -x face left to it, the second robot keeps its own face (no room)
+    assert [s.face for s in stock_stripes(CANTILEVER, 2, faces=("-x", "+x"))] == ["-x", "+x"]
