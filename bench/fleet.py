@@ -188,6 +188,10 @@ def row(label: str, layout: Layout, robots: int, judge: StanceJudge | None) -> t
         f"({sum(len(block_cells(b)) for b in preplaced)} cells), {plates} climb plates "
         f"({plate_cells} cells), {reclassified} blocks reclassified as support"
     )
+    handed = sum(s.handed_on for s in parallel.structures)
+    stops = [c for s in parallel.structures for c in s.column_stops]
+    print(f"{'':<28} {handed} blocks handed on to another robot, {len(stops)} climb columns "
+          "stopped rising")  # fmt: skip
     failed = [f for s in parallel.structures for f in s.failed]
     if failed:
         print(f"{'':<28} {len(failed)} unplaced, e.g. block {failed[0][0]}: {failed[0][2]}")

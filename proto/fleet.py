@@ -213,6 +213,11 @@ class StructureBuild(Message):
     reclassified: list[int] = Field(default_factory=list)
     """Blocks (indices into the structure's blocks) a climb column dragged into the structure
     made support: placed as climb steps, still counted once in ``placed``."""
+    handed_on: int = 0
+    """Blocks a robot could not place and handed on to another of the structure's robots."""
+    column_stops: list[str] = Field(default_factory=list)
+    """"robot at course k: reason" per climb column that stopped rising there (a climb plate
+    no stance could drop; the robot's blocks above it were handed on)."""
 
 
 class FleetBuildReply(Message):

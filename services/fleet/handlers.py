@@ -105,6 +105,8 @@ def reply_of(layout: Layout, result: FleetResult) -> FleetBuildReply:
                 elevator_wait_s=s.elevator_wait_s,
                 preplaced=list(s.preplaced),
                 reclassified=sorted(s.reclassified),
+                handed_on=s.handed_on,
+                column_stops=[f"{r} at course {k}: {why}" for r, k, why in s.column_stops],
                 failed=[
                     f"{'climb plate' if b is None else f'block {b}'} ({r}): {why}"
                     for b, r, why in s.failed

@@ -296,6 +296,8 @@ STRUCTURE_BUILD = StructureBuild(
     failed=["block 3 (bench-1:0): no family validates from a reachable stance"],
     preplaced=[BlockPlacement(block="2x4x2", yaw_quarter_turns=0, anchor=(-2, 0, 0))],
     reclassified=[0],
+    handed_on=2,
+    column_stops=["bench-1:1 at course 2: no stance drops its climb plate"],
 )
 EXAMPLES: dict[type[Message], Message] = {
     PlanRequest: PlanRequest(
