@@ -9,14 +9,21 @@ larger block), and backtracks on a dead end, within a node budget and a time lim
 
 After each placement a lookahead backs off at once when some required cell of the layers it
 touches has no cover left that could ever be placed (doomed: each overlaps a filled cell, is
-blocked from above or can never be seated), the trap an eave or a cantilever deck sets when
-the cells it must hang from are filled the wrong way. The placements covering that cell come
-first, then every other legal placement: a cell whose
+blocked from above, can never be seated, or waits on a seat or a sealed cell that no other
+block could fill without overlapping it), the trap an eave or a cantilever deck sets when the
+cells it must hang from are filled the wrong way. At a node, the placements covering the
+most constrained cell come first, then every other legal placement: a cell whose
 cover is illegal now (stagger safety waiting for a neighbour, as on a cantilever's deck) may
 become coverable later, so restricting the branch to it would lose builds. States are
 remembered by a Zobrist hash of the filled cells, so a dead state reached again by commuting
 placements is not searched twice; a search that runs out of options has shown that no
 sequence under this mask exists (a dead end), one that runs out of budget has not.
+
+The seat-and-seal test of ``doomed`` is the eave's. The policy's mask uses the same lookahead
+(``env``), and on tiny-house-v1's 504-voxel eave band (window 1, courses 12-15; seed 0,
+cantilever warm start) a training episode built the band after 27,148 env steps with the test;
+without it the policy stalled at 0.972 coverage after 84,480 steps and neither the guided nor
+the plain search finished it.
 """
 
 from __future__ import annotations
@@ -24,7 +31,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Final
+from typing import Final, NamedTuple
 
 import numba
 import numpy as np
@@ -70,19 +77,37 @@ class SearchResult:
     legal_counts: list[int] = field(default_factory=list)
 
 
-@dataclass(frozen=True)
-class Covers:
-    """For each cell, the placements that cover it (CSR: ``rows[start[c]:start[c + 1]]``),
-    and which placements could ever be seated (some cell below them is the floor or a cell a
-    block may fill): the data of the search's doomed-cell lookahead."""
+class Covers(NamedTuple):
+    """The data of the doomed-cell lookahead, as one tuple the compiled kernels take.
+
+    start, rows: for each cell, the placements that cover it (CSR: ``rows[start[c]:start[c +
+    1]]``). seatable: (n,) placements that could ever be seated (some cell below them is the
+    floor or a cell a block may fill). colbits: (n, words) uint64 each placement's footprint
+    columns as a bit set (column x * W + y is bit (x * W + y) % 64 of word (x * W + y) // 64).
+    The rest are the workspace's placement table, mask tables, required cells and floor, flat
+    (``PlacementTable``, ``mask.MaskTables``)."""
 
     start: NDArray[np.int64]
     rows: NDArray[np.int64]
     seatable: NDArray[np.bool_]
+    colbits: NDArray[np.uint64]
+    cells: NDArray[np.int64]
+    n_cells: NDArray[np.int64]
+    cols: NDArray[np.int64]
+    col_tops: NDArray[np.int64]
+    n_cols: NDArray[np.int64]
+    seats: NDArray[np.int64]
+    n_seats: NDArray[np.int64]
+    seals: NDArray[np.int64]
+    n_seals: NDArray[np.int64]
+    z_lo: NDArray[np.int64]
+    required: NDArray[np.bool_]
+    floor: NDArray[np.bool_]
+    W: int
 
 
 def covers(ws: Workspace) -> Covers:
-    t = ws.table
+    t, mt = ws.table, ws.tables
     n = len(t)
     owner = np.repeat(np.arange(n, dtype=np.int64), t.n_cells)
     flat = t.cells[t.cells >= 0]
@@ -92,94 +117,200 @@ def covers(ws: Workspace) -> Covers:
     np.cumsum(counts, out=start[1:])
     allowed = ws.allowed.reshape(-1)
     floor = ws.floor.reshape(-1)
-    seats = ws.tables.seats
-    valid = np.arange(seats.shape[1])[None, :] < ws.tables.n_seats[:, None]
+    seats = mt.seats
+    valid = np.arange(seats.shape[1])[None, :] < mt.n_seats[:, None]
     on_floor = (seats < 0) & valid
     on_cell = (seats >= 0) & valid
     floor_ok = np.where(on_floor, floor[np.where(on_floor, -1 - seats, 0)], False)
     cell_ok = np.where(on_cell, allowed[np.where(on_cell, seats, 0)], False)
     seatable: NDArray[np.bool_] = np.asarray((floor_ok | cell_ok).any(axis=1), dtype=bool)
-    return Covers(start, owner[order], seatable)
+    colbits = np.zeros((n, (ws.size**2 + 63) // 64), dtype=np.uint64)
+    for i in range(n):
+        for col in mt.cols[i, : mt.n_cols[i]]:
+            colbits[i, col // 64] |= np.uint64(1) << np.uint64(col % 64)
+    return Covers(
+        start, owner[order], seatable, colbits, t.cells, t.n_cells, mt.cols, mt.col_tops,
+        mt.n_cols, mt.seats, mt.n_seats, mt.seals, mt.n_seals, mt.z_lo,
+        ws.required.reshape(-1), floor, t.size,
+    )  # fmt: skip
 
 
 @numba.njit(cache=True)
-def _doomed(
-    start: NDArray[np.int64], rows: NDArray[np.int64], seatable: NDArray[np.bool_],
-    cells: NDArray[np.int64], n_cells: NDArray[np.int64], cols: NDArray[np.int64],
-    col_tops: NDArray[np.int64], n_cols: NDArray[np.int64], occ: NDArray[np.bool_],
-    top: NDArray[np.int64], required: NDArray[np.bool_], z_from: int, z_to: int, W: int,
-) -> bool:  # fmt: skip
-    """True when some unfilled required cell in layers z_from..z_to has no cover left that
-    could still be placed: each overlaps a filled cell, has a filled cell above it in one of
-    its columns (neither ever clears) or can never be seated."""
-    for x in range(W):
-        for y in range(W):
-            for z in range(z_from, z_to + 1):
-                c = (x * W + y) * W + z
-                if not required[c] or occ[c]:
-                    continue
-                alive = False
-                for k in range(start[c], start[c + 1]):
-                    p = rows[k]
-                    if not seatable[p]:
-                        continue
-                    ok = True
-                    for j in range(n_cells[p]):
-                        if occ[cells[p, j]]:
+def _alive_cells(
+    cv: Covers, occ: NDArray[np.bool_], top: NDArray[np.int64], cells: NDArray[np.int64],
+    alive: NDArray[np.bool_], deps: NDArray[np.uint64], stop: bool,
+) -> int:  # fmt: skip
+    """For each cell of ``cells`` (each an unfilled required cell), whether some cover of it
+    could still be placed, in ``alive``, and the columns that cover's life depends on, in
+    ``deps`` (a row per cell). Returns the index of the first dead cell, or -1; with ``stop``
+    it returns there.
+
+    A cover could still be placed when it could be seated at all, overlaps no filled cell, has
+    no filled cell above it in any of its columns (neither ever clears), one of its seats is
+    the floor or a filled cell (support, B.4 predicate 5), and every required cell its upper
+    course would seal is filled (stagger safety, predicate 4). Failing only the last two, it
+    still could when, for a seat and for each unfilled sealed cell, some other block that
+    could be placed as far as the filled cells go (the first three tests) covers that cell
+    without overlapping the cover: that deeper test is tried last, on the covers the first pass
+    held back. While nothing is placed in ``deps``'s columns (the cover's and those blocks'),
+    the cover stays alive.
+
+    One loop with no calls: the kernel runs once per lookahead and once per candidate."""
+    words = cv.colbits.shape[1]
+    mark = np.zeros(occ.size, dtype=np.bool_)
+    wanting = np.empty(cv.rows.size, dtype=np.int64)
+    first_dead = -1
+    for i in range(cells.size):
+        c = cells[i]
+        found = -1
+        n_wanting = 0
+        for deep in (False, True):
+            n_try = cv.start[c + 1] - cv.start[c] if not deep else n_wanting
+            for k in range(n_try):
+                p = cv.rows[cv.start[c] + k] if not deep else wanting[k]
+                if not deep:  # placeable at all (the deep pass only sees placeable covers)
+                    ok = cv.seatable[p]
+                    for j in range(cv.n_cells[p]):
+                        if ok and occ[cv.cells[p, j]]:
                             ok = False
-                            break
-                    if ok:
-                        for j in range(n_cols[p]):
-                            if top[cols[p, j]] > col_tops[p, j]:
-                                ok = False
+                    for j in range(cv.n_cols[p]):
+                        if ok and top[cv.cols[p, j]] > cv.col_tops[p, j]:
+                            ok = False
+                    if not ok:
+                        continue
+                else:
+                    for j in range(cv.n_cells[p]):
+                        mark[cv.cells[p, j]] = True
+                for w in range(words):
+                    deps[i, w] = cv.colbits[p, w]
+                ok = True
+                for j in range(cv.n_seals[p] + cv.n_seats[p]):
+                    seal = j < cv.n_seals[p]
+                    s = cv.seals[p, j] if seal else cv.seats[p, j - cv.n_seals[p]]
+                    if seal:
+                        done = not cv.required[s] or occ[s]
+                    elif s < 0:
+                        done = cv.floor[-1 - s]
+                    else:
+                        done = occ[s]
+                    if not done and deep and s >= 0:  # a filler for s beside p
+                        for kk in range(cv.start[s], cv.start[s + 1]):
+                            r = cv.rows[kk]
+                            fits = cv.seatable[r]
+                            for jj in range(cv.n_cells[r]):
+                                if fits and (occ[cv.cells[r, jj]] or mark[cv.cells[r, jj]]):
+                                    fits = False
+                            for jj in range(cv.n_cols[r]):
+                                if fits and top[cv.cols[r, jj]] > cv.col_tops[r, jj]:
+                                    fits = False
+                            if fits:
+                                for w in range(words):
+                                    deps[i, w] |= cv.colbits[r, w]
+                                done = True
                                 break
-                    if ok:
-                        alive = True
+                    if seal and not done:
+                        ok = False
                         break
-                if not alive:
-                    return True
-    return False
+                    if not seal:
+                        if done:
+                            break  # one seat carries it
+                        if j == cv.n_seals[p] + cv.n_seats[p] - 1:
+                            ok = False
+                if cv.n_seats[p] == 0:
+                    ok = False
+                if deep:
+                    for j in range(cv.n_cells[p]):
+                        mark[cv.cells[p, j]] = False
+                if ok:
+                    found = p
+                    break
+                if not deep:
+                    wanting[n_wanting] = p
+                    n_wanting += 1
+            if found >= 0:
+                break
+        alive[i] = found >= 0
+        if found < 0 and first_dead < 0:
+            first_dead = i
+            if stop:
+                return first_dead
+    return first_dead
+
+
+def _open_cells(cv: Covers, occ: NDArray[np.bool_], z_from: int, z_to: int) -> NDArray[np.int64]:
+    """The unfilled required cells of layers z_from..z_to, layer by layer."""
+    W = cv.W
+    z = np.arange(W * W * W) % W
+    open_: NDArray[np.int64] = np.flatnonzero(cv.required & ~occ & (z >= z_from) & (z <= z_to))
+    return open_[np.argsort(z[open_], kind="stable")]
 
 
 def doomed(state: BuildState, cov: Covers, z_from: int, z_to: int) -> bool:
-    """Whether the state leaves a required cell in layers z_from..z_to that nothing can fill."""
-    t, mt = state.ws.table, state.ws.tables
-    required = state.ws.required.reshape(-1)
-    z_top = min(z_to, t.size - 1)
-    found: bool = _doomed(
-        cov.start, cov.rows, cov.seatable, t.cells, t.n_cells, mt.cols, mt.col_tops,
-        mt.n_cols, state.occ, state.top, required, z_from, z_top, t.size,
-    )  # fmt: skip
-    return bool(found)
+    """Whether the state leaves a required cell in layers z_from..z_to that nothing can fill
+    (``_alive_cells``)."""
+    cells = _open_cells(cov, state.occ, z_from, min(z_to, cov.W - 1))
+    alive = np.zeros(len(cells), dtype=bool)
+    deps = np.zeros((len(cells), cov.colbits.shape[1]), dtype=np.uint64)
+    return bool(_alive_cells(cov, state.occ, state.top, cells, alive, deps, True) >= 0)
 
 
 @numba.njit(cache=True)
 def _doomed_after(
-    start: NDArray[np.int64], rows: NDArray[np.int64], seatable: NDArray[np.bool_],
-    cells: NDArray[np.int64], n_cells: NDArray[np.int64], cols: NDArray[np.int64],
-    col_tops: NDArray[np.int64], n_cols: NDArray[np.int64], occ: NDArray[np.bool_],
-    top: NDArray[np.int64], required: NDArray[np.bool_], z_lo: NDArray[np.int64],
-    candidates: NDArray[np.int64], W: int, out: NDArray[np.bool_],
+    cv: Covers, occ: NDArray[np.bool_], top: NDArray[np.int64], open_cells: NDArray[np.int64],
+    candidates: NDArray[np.int64], out: NDArray[np.bool_],
 ) -> None:  # fmt: skip
-    """``out[k]``: placing ``candidates[k]`` would leave the state doomed (``_doomed`` over
-    the layers it starts in and the next, as the search's lookahead checks); ``occ`` and
-    ``top`` are restored after each trial."""
+    """``out[k]``: placing ``candidates[k]`` would leave the state doomed (some cell of
+    ``open_cells``, the unfilled required cells of every layer a candidate starts in and the
+    next, layer by layer, in the layers it starts in and the next left with no cover that
+    could still be placed, as ``doomed`` tells); ``occ`` and ``top`` are restored after each
+    trial.
+
+    Each open cell's witness (a cover that keeps it alive now, and the columns its life
+    depends on) is found once; after a candidate, only the cells whose witness shares a column
+    with it are tested again. A placement never revives a cell it does not fill (a block that
+    fills the seat or seal of a dead cover would have been that cover's filler), so a cell
+    dead now stays dead unless the candidate fills it."""
+    W = cv.W
+    words = cv.colbits.shape[1]
+    n = open_cells.size
+    alive = np.zeros(n, dtype=np.bool_)
+    deps = np.zeros((n, words), dtype=np.uint64)
+    _alive_cells(cv, occ, top, open_cells, alive, deps, False)
+    layer_start = np.full(W + 1, n, dtype=np.int64)
+    for i in range(n - 1, -1, -1):
+        layer_start[open_cells[i] % W] = i
+    for z in range(W - 1, -1, -1):
+        layer_start[z] = min(layer_start[z], layer_start[z + 1])
+    again = np.empty(n, dtype=np.int64)
+    again_alive = np.zeros(n, dtype=np.bool_)
+    again_deps = np.zeros((n, words), dtype=np.uint64)
     saved = top.copy()
     for k in range(candidates.size):
         q = candidates[k]
-        for j in range(n_cells[q]):
-            c = cells[q, j]
+        for j in range(cv.n_cells[q]):
+            c = cv.cells[q, j]
             occ[c] = True
-            xy, z = c // W, c % W
-            if z > top[xy]:
-                top[xy] = z
-        z0 = z_lo[q]
-        out[k] = _doomed(
-            start, rows, seatable, cells, n_cells, cols, col_tops, n_cols, occ, top, required,
-            z0, min(z0 + 1, W - 1), W,
-        )  # fmt: skip
-        for j in range(n_cells[q]):
-            c = cells[q, j]
+            top[c // W] = max(top[c // W], c % W)
+        z0 = cv.z_lo[q]
+        doom = False
+        m = 0
+        for i in range(layer_start[z0], layer_start[min(z0 + 1, W - 1) + 1]):
+            c = open_cells[i]
+            if occ[c]:
+                continue
+            if not alive[i]:
+                doom = True
+                break
+            for w in range(words):
+                if deps[i, w] & cv.colbits[q, w]:
+                    again[m] = c
+                    m += 1
+                    break
+        if not doom and m:
+            doom = _alive_cells(cv, occ, top, again[:m], again_alive, again_deps, True) >= 0
+        out[k] = doom
+        for j in range(cv.n_cells[q]):
+            c = cv.cells[q, j]
             occ[c] = False
             top[c // W] = saved[c // W]
 
@@ -193,13 +324,10 @@ def lookahead(state: BuildState, cov: Covers, legal: NDArray[np.bool_]) -> NDArr
     idx = np.flatnonzero(legal)
     if len(idx) == 0:
         return legal
-    t, mt = state.ws.table, state.ws.tables
+    z_lo = cov.z_lo[idx]
+    cells = _open_cells(cov, state.occ, int(z_lo.min()), min(int(z_lo.max()) + 1, cov.W - 1))
     doomed_after = np.zeros(len(idx), dtype=bool)
-    _doomed_after(
-        cov.start, cov.rows, cov.seatable, t.cells, t.n_cells, mt.cols, mt.col_tops,
-        mt.n_cols, state.occ, state.top, state.ws.required.reshape(-1), mt.z_lo,
-        idx.astype(np.int64), t.size, doomed_after,
-    )  # fmt: skip
+    _doomed_after(cov, state.occ, state.top, cells, idx.astype(np.int64), doomed_after)
     if doomed_after.all():
         return legal
     out = np.zeros_like(legal)
