@@ -57,12 +57,14 @@ distance to the block (the nearest stock stripe) plus the time until it is free.
 
 **Handing on** (§7.2-7.3's dynamic reassignment again). A robot stands where it stands: a
 block its twin cycle cannot place from its column (no family validates from a stance it can
-walk to, no stance with a walk home), or one its column cannot rise to (a climb plate no
-stance can drop, ``StructureOutcome.column_stops``), may well be placeable by a robot on
-another face. Such a block goes, by the same auction, to the lowest bidder among the
-structure's working robots that have not tried it, in its own tier, the certified order kept;
-only a block every working robot has tried is reported, with the last one's reason (the
-twin's), and the build goes on. Pure module: no zenoh; the planner is a function.
+walk to, no stance with a walk home), may well be placeable by a robot on another face. A
+block its column cannot rise to (a climb plate no stance can drop,
+``StructureOutcome.column_stops``) is first tried from the column top as it is, since it may
+be in reach from there; only if that fails too is it handed on. Such a block goes, by the
+same auction, to the lowest bidder among the structure's working robots that have not tried
+it, in its own tier, the certified order kept; only a block every working robot has tried is
+reported, with the last one's reason (the twin's), and the build goes on. Pure module: no
+zenoh; the planner is a function.
 """
 
 from __future__ import annotations
@@ -830,7 +832,7 @@ class _Sim:
         column on the way home where the courses it built make a staircase (the tiers are
         gated: the courses below are complete), else from the ground too. Any other block is
         placed from the column top at its top course, the first one to need the column
-        climbing onto it."""
+        climbing onto it; where the column stops below that course, from the top it has."""
         b = copy.units[u]
         cells = block_cells(b)
         if copy.column_owner.get(u) == rob.index:
@@ -847,6 +849,12 @@ class _Sim:
         raised = self.raise_pad(rob, k_top)
         if raised is True and not rob.mounted:
             return True, column_stance(rob.stripe, rob.pad_top), None
+        if raised is False:
+            # The column stopped below the block's top course (``column_stops``), but the
+            # block may still be in reach from the top it has (Table 2.2: z = -1 to +2): the
+            # robot tries it from where it stands, the twin validating every stance and
+            # gesture, and the block is handed on only if that fails too.
+            return True, None, None
         return raised, None, None
 
     # -- the main loop ------------------------------------------------------------------
