@@ -20,10 +20,12 @@ placements is not searched twice; a search that runs out of options has shown th
 sequence under this mask exists (a dead end), one that runs out of budget has not.
 
 The seat-and-seal test of ``doomed`` is the eave's. The policy's mask uses the same lookahead
-(``env``), and on tiny-house-v1's 504-voxel eave band (window 1, courses 12-15; seed 0,
-cantilever warm start) a training episode built the band after 27,148 env steps with the test;
-without it the policy stalled at 0.972 coverage after 84,480 steps and neither the guided nor
-the plain search finished it.
+(``env``), and on tiny-house-v1's 504-voxel eave band (window 1, courses 12-15; cantilever
+warm start, default settings) with seed 0 a training episode built the band after 27,148 env
+steps with the test; without it the policy stalled at 0.972 coverage after 84,480 steps and
+neither the guided nor the plain search finished it. Seeds 1 and 2 still stop on patience at
+84,480 steps with it (the guided search finishes seed 2's band, not seed 1's). It costs the
+search planner little: 20,000 nodes on that band in 3.0 s with it, 1.6 s without.
 """
 
 from __future__ import annotations
