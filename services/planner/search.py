@@ -239,21 +239,41 @@ def _alive_cells(
     return first_dead
 
 
+@numba.njit(cache=True)
 def _open_cells(cv: Covers, occ: NDArray[np.bool_], z_from: int, z_to: int) -> NDArray[np.int64]:
     """The unfilled required cells of layers z_from..z_to, layer by layer."""
     W = cv.W
-    z = np.arange(W * W * W) % W
-    open_: NDArray[np.int64] = np.flatnonzero(cv.required & ~occ & (z >= z_from) & (z <= z_to))
-    return open_[np.argsort(z[open_], kind="stable")]
+    n = 0
+    for z in range(z_from, z_to + 1):
+        for xy in range(W * W):
+            n += cv.required[xy * W + z] and not occ[xy * W + z]
+    out = np.empty(n, dtype=np.int64)
+    i = 0
+    for z in range(z_from, z_to + 1):
+        for xy in range(W * W):
+            c = xy * W + z
+            if cv.required[c] and not occ[c]:
+                out[i] = c
+                i += 1
+    return out
+
+
+@numba.njit(cache=True)
+def _doomed(
+    cv: Covers, occ: NDArray[np.bool_], top: NDArray[np.int64], z_from: int, z_to: int
+) -> bool:
+    """Some unfilled required cell of layers z_from..z_to has no cover that could still be
+    placed (``_alive_cells``)."""
+    cells = _open_cells(cv, occ, z_from, z_to)
+    alive = np.zeros(cells.size, dtype=np.bool_)
+    deps = np.zeros((cells.size, cv.colbits.shape[1]), dtype=np.uint64)
+    return _alive_cells(cv, occ, top, cells, alive, deps, True) >= 0
 
 
 def doomed(state: BuildState, cov: Covers, z_from: int, z_to: int) -> bool:
     """Whether the state leaves a required cell in layers z_from..z_to that nothing can fill
     (``_alive_cells``)."""
-    cells = _open_cells(cov, state.occ, z_from, min(z_to, cov.W - 1))
-    alive = np.zeros(len(cells), dtype=bool)
-    deps = np.zeros((len(cells), cov.colbits.shape[1]), dtype=np.uint64)
-    return bool(_alive_cells(cov, state.occ, state.top, cells, alive, deps, True) >= 0)
+    return bool(_doomed(cov, state.occ, state.top, z_from, min(z_to, cov.W - 1)))
 
 
 @numba.njit(cache=True)
