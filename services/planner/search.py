@@ -281,11 +281,10 @@ def _doomed_after(
     cv: Covers, occ: NDArray[np.bool_], top: NDArray[np.int64], open_cells: NDArray[np.int64],
     candidates: NDArray[np.int64], out: NDArray[np.bool_],
 ) -> None:  # fmt: skip
-    """``out[k]``: placing ``candidates[k]`` would leave the state doomed (some cell of
-    ``open_cells``, the unfilled required cells of every layer a candidate starts in and the
-    next, layer by layer, in the layers it starts in and the next left with no cover that
-    could still be placed, as ``doomed`` tells); ``occ`` and ``top`` are restored after each
-    trial.
+    """``out[k]``: placing ``candidates[k]`` would leave the state doomed in the layer it
+    starts in or the next (``doomed``); ``occ`` and ``top`` are restored after each trial.
+    ``open_cells``: the unfilled required cells of every layer some candidate starts in and of
+    the next, layer by layer (``_open_cells``).
 
     Each open cell's witness (a cover that keeps it alive now, and the columns its life
     depends on) is found once; after a candidate, only the cells whose witness shares a column
