@@ -171,6 +171,8 @@ def row(
         "patch_steps": [p.env_steps for p in out.solves],
         "patch_stops": [p.stop for p in unique],
         "patch_s": [p.solve_s for p in out.solves],
+        "spare_steps": sum(p.env_steps for p in out.speculative),
+        "spare_s": sum(p.solve_s for p in out.speculative),
     }
 
 
@@ -233,6 +235,12 @@ def main() -> int:
         "as the plan job does, §3.3.4 and §3.4.2)",
     )
     parser.add_argument(
+        "--no-spares",
+        action="store_true",
+        help="rl: no spares (default: while a window's bands train, an idle worker trains the "
+        "window whole, used only if a band does not plan)",
+    )
+    parser.add_argument(
         "--concurrent",
         action="store_true",
         help="plan every structure of a seed at once on the shared workers (the suite's wall "
@@ -270,6 +278,7 @@ def main() -> int:
                     seed=seed or 0,
                     train=TrainSettings(time_limit_s=args.patch_time_limit),
                     warm_start=warm if strategy == "rl" else None,
+                    spares=not args.no_spares,
                 )
 
                 run = functools.partial(
@@ -316,6 +325,11 @@ def main() -> int:
             f"rl per patch: median {statistics.median(steps):.0f} env steps, "
             f"{statistics.median(secs):.1f} s; worst {max(steps)} steps, {max(secs):.1f} s; "
             f"{sps:.0f} env steps/s in training (evaluations included)"
+        )
+        print(
+            "rl spares (a banded window trained whole on an idle worker, then not needed): "
+            f"{sum(r['spare_steps'] for r in rl)} env steps, "
+            f"{sum(r['spare_s'] for r in rl):.1f} worker s, not counted above"
         )
         stops: dict[str, int] = {}
         for r in rl:

@@ -3,12 +3,18 @@
 The planner sends one task per unique 16^3 patch (ARCHITECTURE.md, Scale-out). Both executors
 have the same small interface::
 
-    map(tasks, on_done=None) -> list[PatchPlan | PatchFailure]   # in task order
+    map(tasks, on_done=None, spares=()) -> list[PatchPlan | PatchFailure]   # in task order
     close()
 
 ``on_done`` is called in the caller's thread with each result as it finishes (in finishing
-order), so a service can publish job progress. A task that raises, or whose worker dies (a
-killed worker breaks the local pool, which is replaced), is run once more and logged as
+order), so a service can publish job progress. ``spares`` is work the caller may need later
+(``Spare``): an executor may start one on a worker that ``tasks`` leave idle, and stops it as
+soon as the tasks it stands behind have all completed; a spare still needed once the tasks are
+done runs then, and ``map`` returns when it has finished too. An executor that runs tasks one
+by one may ignore spares (the caller then solves what it still needs itself).
+
+A task that raises, or whose worker dies (a killed worker breaks the local pool, which is
+replaced), is run once more and logged as
 ``patch_retry``; if it raises again its slot holds a ``PatchFailure`` (the patch id, the error
 text, the attempts), not an exception: one broken patch does not lose the others' plans, and
 the caller decides (the plan procedure reports the patch as failed). ``PatchFailure`` has
@@ -19,7 +25,9 @@ alike.
 never fork: a process forked after a Zenoh session was opened hangs on its own ``zenoh.open``
 (field notes, §2g). ``RayExecutor`` runs ``solve_patch`` as ``@ray.remote(num_cpus=1)`` tasks
 on the cluster at ``address`` (``ray.init(address=...)``), or on a private single-node Ray
-started for the purpose with ``address="local"`` (tests; see ``local_ray_options``).
+started for the purpose with ``address="local"`` (tests; see ``local_ray_options``); it
+starts a spare while its own tasks leave one of the cluster's CPUs unused, and kills it
+(``ray.cancel``) once not needed.
 """
 
 from __future__ import annotations
@@ -79,11 +87,36 @@ PatchResult = PatchPlan | PatchFailure
 OnDone = Callable[[PatchResult], None]
 
 
+@dataclass(eq=False)
+class Spare:
+    """Work that ``map``'s tasks may make necessary, started early on an idle worker.
+
+    task: what to solve. watch: patch ids of ``map``'s tasks the spare stands behind; it is
+    needed while any of them has no result yet or a result short of complete. The executor
+    writes back: ``result``, the spare's result when it ran (None when it never started or was
+    killed), and ``stopped``, True when it was stopped because it was no longer needed (a
+    stopped local spare returns what it had, stop "cancelled", so its cost can be counted).
+    """
+
+    task: PatchTask
+    watch: frozenset[int]
+    result: PatchResult | None = None
+    stopped: bool = False
+
+    def needed(self, results: dict[int, PatchResult]) -> bool:
+        return not all(pid in results and results[pid].complete for pid in self.watch)
+
+
 class Executor(Protocol):
     """What the planner needs of an executor."""
 
-    def map(self, tasks: Sequence[PatchTask], on_done: OnDone | None = None) -> list[PatchResult]:
-        """Solve every task; results in task order."""
+    def map(
+        self,
+        tasks: Sequence[PatchTask],
+        on_done: OnDone | None = None,
+        spares: Sequence[Spare] = (),
+    ) -> list[PatchResult]:
+        """Solve every task; results in task order (spares: module doc)."""
         ...
 
     def close(self) -> None: ...
@@ -106,8 +139,8 @@ def _log_retry(executor: str, task: PatchTask, attempt: int, exc: BaseException)
 
 
 def _exit_with_parent(parent_pid: int) -> None:
-    """A pool worker's initializer: a daemon thread that ends the worker once its parent is
-    gone (reparented: ``os.getppid()`` is no longer ``parent_pid``)."""
+    """A daemon thread that ends this pool worker once its parent is gone (reparented:
+    ``os.getppid()`` is no longer ``parent_pid``)."""
 
     def watch() -> None:
         while os.getppid() == parent_pid:
@@ -117,11 +150,34 @@ def _exit_with_parent(parent_pid: int) -> None:
     threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
+SPARE_SLOTS: Final[int] = 64
+"""Stop flags a local pool shares with its workers: spares that may run at once."""
+
+_stop_flags: Any = None
+"""In a pool worker: the pool's shared stop flags (``_init_worker``)."""
+
+
+def _init_worker(parent_pid: int, stop_flags: Any) -> None:
+    """A pool worker's initializer: exit with the parent, keep the pool's stop flags."""
+    global _stop_flags
+    _stop_flags = stop_flags
+    _exit_with_parent(parent_pid)
+
+
+def _solve_spare(task: PatchTask, slot: int) -> PatchPlan:
+    """``solve_patch`` that ends early (stop "cancelled") once flag ``slot`` is raised."""
+    flags = _stop_flags
+    return solve_patch(task, should_stop=lambda: flags[slot] != 0)
+
+
 class LocalExecutor:
     """Tasks on a pool of ``max_workers`` spawned processes (created on first use).
 
     ``map`` may be called from several threads at once (plans of several targets sharing one
-    pool); their tasks queue on the same workers."""
+    pool); their tasks queue on the same workers. A spare starts only while fewer calls are
+    outstanding on the whole pool than it has workers, and is stopped through a flag in shared
+    memory that its worker reads at every environment step (``solve_patch``'s
+    ``should_stop``): the worker returns within a step and stays in the pool."""
 
     def __init__(self, max_workers: int = 1) -> None:
         if max_workers < 1:
@@ -129,36 +185,96 @@ class LocalExecutor:
         self.max_workers = max_workers
         self._pool: ProcessPoolExecutor | None = None
         self._lock = threading.Lock()
+        self._context = multiprocessing.get_context("spawn")
+        self._stop_flags: Any = None
+        self._free_slots = list(range(SPARE_SLOTS))
+        self._outstanding = 0
+        """Calls submitted to the pool and not yet finished, every ``map`` together."""
 
     def _ensure_pool(self) -> ProcessPoolExecutor:
         with self._lock:
             if self._pool is None:
+                if self._stop_flags is None:
+                    self._stop_flags = self._context.Array("b", SPARE_SLOTS, lock=False)
                 self._pool = ProcessPoolExecutor(
                     self.max_workers,
-                    mp_context=multiprocessing.get_context("spawn"),
-                    initializer=_exit_with_parent,
-                    initargs=(os.getpid(),),
+                    mp_context=self._context,
+                    initializer=_init_worker,
+                    initargs=(os.getpid(), self._stop_flags),
                 )
             return self._pool
 
-    def map(self, tasks: Sequence[PatchTask], on_done: OnDone | None = None) -> list[PatchResult]:
+    def _submit(self, fn: Callable[..., PatchPlan], *args: Any) -> Future[PatchPlan]:
+        try:
+            fut = self._ensure_pool().submit(fn, *args)
+        except RuntimeError:  # a broken pool (a worker died hard): start a fresh one
+            self._reset()
+            fut = self._ensure_pool().submit(fn, *args)
+        with self._lock:
+            self._outstanding += 1
+        fut.add_done_callback(self._finished)
+        return fut
+
+    def _finished(self, _fut: Future[PatchPlan]) -> None:
+        with self._lock:
+            self._outstanding -= 1
+
+    def _idle(self) -> bool:
+        with self._lock:
+            return self._outstanding < self.max_workers
+
+    def map(
+        self,
+        tasks: Sequence[PatchTask],
+        on_done: OnDone | None = None,
+        spares: Sequence[Spare] = (),
+    ) -> list[PatchResult]:
         results: list[PatchResult | None] = [None] * len(tasks)
+        by_patch: dict[int, PatchResult] = {}
         attempts = [0] * len(tasks)
         running: dict[Future[PatchPlan], int] = {}
+        waiting = [s for s in spares if s.needed(by_patch)]
+        spare_running: dict[Future[PatchPlan], tuple[Spare, int]] = {}
 
         def submit(i: int) -> None:
             attempts[i] += 1
-            try:
-                running[self._ensure_pool().submit(solve_patch, tasks[i])] = i
-            except RuntimeError:  # a broken pool (a worker died hard): start a fresh one
-                self._reset()
-                running[self._ensure_pool().submit(solve_patch, tasks[i])] = i
+            running[self._submit(solve_patch, tasks[i])] = i
+
+        def start_spares() -> None:
+            for s in list(waiting):
+                if not s.needed(by_patch):
+                    waiting.remove(s)
+                elif self._free_slots and (self._idle() or not running):
+                    with self._lock:
+                        slot = self._free_slots.pop()
+                    self._stop_flags[slot] = 0
+                    spare_running[self._submit(_solve_spare, s.task, slot)] = (s, slot)
+                    waiting.remove(s)
+
+        def stop_spares() -> None:
+            for s, slot in spare_running.values():
+                if not s.stopped and not s.needed(by_patch):
+                    s.stopped = True
+                    self._stop_flags[slot] = 1
 
         for i in range(len(tasks)):
             submit(i)
-        while running:
-            done, _ = wait(list(running), return_when=FIRST_COMPLETED)
+        while True:
+            start_spares()
+            stop_spares()
+            if not running and not spare_running:
+                break
+            done, _ = wait([*running, *spare_running], return_when=FIRST_COMPLETED)
             for fut in done:
+                if fut in spare_running:
+                    s, slot = spare_running.pop(fut)
+                    with self._lock:
+                        self._free_slots.append(slot)
+                    try:
+                        s.result = fut.result()
+                    except Exception as exc:  # a spare is not retried: it was only a head start
+                        s.result = PatchFailure(s.task.patch_id, _error_text(exc), 1)
+                    continue
                 i = running.pop(fut)
                 try:
                     result: PatchResult = fut.result()
@@ -169,6 +285,7 @@ class LocalExecutor:
                         continue
                     result = PatchFailure(tasks[i].patch_id, _error_text(exc), attempts[i])
                 results[i] = result
+                by_patch[result.patch_id] = result
                 if on_done is not None:
                     on_done(result)
         return [r for r in results if r is not None]
@@ -252,11 +369,25 @@ class RayExecutor:
             self._owns = True
         self._remote = ray.remote(num_cpus=1, max_retries=0)(solve_patch)
 
-    def map(self, tasks: Sequence[PatchTask], on_done: OnDone | None = None) -> list[PatchResult]:
+    def _cpus(self) -> float:
+        """The cluster's CPUs (its size, not what is free now: Ray's view of free resources
+        lags the tasks just submitted, so a spare's start would depend on timing)."""
+        size: dict[str, float] = self._ray.cluster_resources()  # type: ignore[no-untyped-call]
+        return size.get("CPU", 0.0)
+
+    def map(
+        self,
+        tasks: Sequence[PatchTask],
+        on_done: OnDone | None = None,
+        spares: Sequence[Spare] = (),
+    ) -> list[PatchResult]:
         ray = self._ray
         results: list[PatchResult | None] = [None] * len(tasks)
+        by_patch: dict[int, PatchResult] = {}
         attempts = [0] * len(tasks)
         running: dict[Any, int] = {}
+        waiting = [s for s in spares if s.needed(by_patch)]
+        spare_running: dict[Any, Spare] = {}
 
         def submit(i: int) -> None:
             attempts[i] += 1
@@ -264,9 +395,29 @@ class RayExecutor:
 
         for i in range(len(tasks)):
             submit(i)
-        while running:
-            done, _ = ray.wait(list(running), num_returns=1)
+        while True:
+            for s in list(waiting):  # a spare starts while this call leaves a CPU unused
+                if not s.needed(by_patch):
+                    waiting.remove(s)
+                elif len(running) + len(spare_running) < self._cpus() or not running:
+                    spare_running[self._remote.remote(s.task)] = s
+                    waiting.remove(s)
+            for ref, s in list(spare_running.items()):  # and is killed once not needed
+                if not s.needed(by_patch):
+                    s.stopped = True
+                    ray.cancel(ref, force=True)
+                    del spare_running[ref]
+            if not running and not spare_running:
+                break
+            done, _ = ray.wait([*running, *spare_running], num_returns=1)
             for ref in done:
+                if ref in spare_running:
+                    s = spare_running.pop(ref)
+                    try:
+                        s.result = ray.get(ref)
+                    except Exception as exc:  # not retried: a spare is only a head start
+                        s.result = PatchFailure(s.task.patch_id, _error_text(exc), 1)
+                    continue
                 i = running.pop(ref)
                 try:
                     result: PatchResult = ray.get(ref)
@@ -277,6 +428,7 @@ class RayExecutor:
                         continue
                     result = PatchFailure(tasks[i].patch_id, _error_text(exc), attempts[i])
                 results[i] = result
+                by_patch[result.patch_id] = result
                 if on_done is not None:
                     on_done(result)
         return [r for r in results if r is not None]

@@ -7,6 +7,7 @@ and returns the best build that a deterministic masked rollout of it produced::
         repeat until num_iters x size_factor steps are spent in this outer iteration:
             PPO-learn eval_every_steps more steps       # every rollout for the first 4,096
                 a training episode builds the target -> stop "sampled" (keep_sampled)
+                should_stop() at any step -> stop "cancelled" (a spare no longer needed)
             evaluate: one deterministic masked rollout on a fresh env, keep the best
             full coverage -> stop "complete"; wall-clock / step cap -> stop "time" / "steps"
         no better coverage than before this outer iteration -> patience += 1
@@ -33,6 +34,7 @@ from __future__ import annotations
 import io
 import math
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
@@ -63,6 +65,7 @@ Stop = Literal[
     "time",
     "steps",
     "dead_start",
+    "cancelled",
 ]
 
 
@@ -221,9 +224,16 @@ class _TrainCallback(BaseCallback):
     training episode that completes the target, stopping ``learn`` there."""
 
     def __init__(
-        self, settings: TrainSettings, lr: _Anneal, planned: int, deadline: float | None
+        self,
+        settings: TrainSettings,
+        lr: _Anneal,
+        planned: int,
+        deadline: float | None,
+        should_stop: Callable[[], bool] | None = None,
     ) -> None:
         super().__init__(verbose=0)
+        self.should_stop = should_stop
+        self.cancelled = False
         self.ent = _Anneal(settings.ent_coef, settings.ent_coef_end)
         self.lr = lr
         self.planned = max(planned, 1)
@@ -245,6 +255,9 @@ class _TrainCallback(BaseCallback):
         model.ent_coef = self.ent.value()
 
     def _on_step(self) -> bool:
+        if self.should_stop is not None and self.should_stop():
+            self.cancelled = True
+            return False
         if self.keep_sampled:
             actions = self.locals["actions"]
             dones = self.locals["dones"]
@@ -396,12 +409,15 @@ def train_patch(
     seed: int,
     warm_start: bytes | None = None,
     resume: tuple[bytes, NDArray[np.int64]] | None = None,
+    should_stop: Callable[[], bool] | None = None,
 ) -> TrainResult:
     """Train a masked policy on ``ws`` and return its best deterministic build (module doc).
 
     warm_start: another structure's policy, whose extractor and MLP seed this one (§3.4.2).
     resume: (checkpoint, rows) of this patch's own earlier policy, continued whole (a repair
-    round, ``load_resume``); it takes the place of ``warm_start``."""
+    round, ``load_resume``); it takes the place of ``warm_start``. should_stop: polled at every
+    environment step; True ends the run at once with stop "cancelled" (no fallback search),
+    the best build so far and the steps spent."""
     t0 = time.perf_counter()
     torch.set_num_threads(1)
     initial = BuildState(ws)
@@ -427,7 +443,7 @@ def train_patch(
     deadline = None if settings.time_limit_s is None else t0 + settings.time_limit_s
     per_outer = settings.steps_per_outer(ws.n_required)
     span = per_outer if settings.anneal_each_outer else settings.planned_steps(ws.n_required)
-    callback = _TrainCallback(settings, lr, span, deadline)
+    callback = _TrainCallback(settings, lr, span, deadline, should_stop)
     eval_env = AssemblyEnv(ws, lookahead=settings.lookahead)
 
     def chunk() -> int:
@@ -458,6 +474,9 @@ def train_patch(
             t_learn = time.perf_counter()
             model.learn(steps, callback=callback, reset_num_timesteps=False)
             learn_s += time.perf_counter() - t_learn
+            if callback.cancelled:
+                halted = "cancelled"
+                break
             if callback.sampled is not None:
                 sampled = replay(eval_env, callback.sampled)
                 assert sampled.complete, "a training episode that completed replays incomplete"
@@ -487,7 +506,7 @@ def train_patch(
             stop = "patience"
             break
     env_steps = int(model.num_timesteps)
-    if not best.complete and settings.guided_fallback and stop != "dead_start":
+    if not best.complete and settings.guided_fallback and stop != "cancelled":
         guided = guided_search(model, ws, settings)
         if guided.coverage > best.coverage:
             best = guided

@@ -8,6 +8,12 @@ geometric (§3.3.3: the full optimisation is reserved for the checker), so when 
 not stand the placement that broke it is banned from its patch's table and that patch is
 planned again, up to ``repair_rounds`` times: the checker's verdict feeds back into the mask.
 
+A window cut into repeat bands whose band does not plan is planned whole in a second pass. With
+the ``rl`` strategy that whole window is also a spare (``executors.Spare``): a worker the bands
+leave idle starts training it while the last band still trains, and stops once every band of
+the window is complete, so a band that fails costs max(band, window), not band + window. A pass
+in which a band failed is neither certified nor repaired; the pass after it certifies the whole.
+
 Nothing here touches the bus: the oracle, the executor and the progress sink are given.
 """
 
@@ -29,7 +35,7 @@ from services.planner.buildability import (
     StateOracle,
     check_buildability,
 )
-from services.planner.executors import Executor, PatchResult
+from services.planner.executors import Executor, PatchResult, Spare
 from services.planner.patches import (
     Decomposition,
     GlobalStep,
@@ -80,6 +86,10 @@ class PlanSettings:
     repeats: bool = True
     """Cut each patch's vertical repeats into bands planned once and stacked (Appendix C.4;
     ``patches.repeat_bands``); False plans the 16^3 windows whole."""
+    spares: bool = True
+    """``rl`` only: while a window's bands train, an idle worker starts that window whole as a
+    spare (``executors.Spare``), stopped once every band is complete; when a band does not
+    plan, the next pass finds the window's plan made or under way, not yet to start."""
 
 
 @dataclass
@@ -102,6 +112,9 @@ class PlanOutcome:
     solves: list[PatchPlan] = field(default_factory=list)
     """Every patch plan the executor returned, in order: each pass's and each repair round's,
     so a plan's cost (env steps, training seconds) counts the work it threw away too."""
+    speculative: list[PatchPlan] = field(default_factory=list)
+    """Spares' work the plan did not use: stopped once their bands were complete, or finished
+    and not needed. Spent on workers the tasks left idle, it is not in ``solves``."""
 
     @property
     def complete(self) -> bool:
@@ -123,23 +136,22 @@ class PlanOutcome:
         return out
 
 
+def _task(p: Patch, settings: PlanSettings) -> PatchTask:
+    return PatchTask(
+        patch_id=p.patch_id,
+        required=p.required,
+        allowed=p.allowed,
+        floor=p.floor,
+        strategy=settings.strategy,
+        seed=settings.seed,
+        search=settings.search,
+        train=settings.train,
+        warm_start=settings.warm_start,
+    )
+
+
 def _tasks(dec: Decomposition, settings: PlanSettings) -> list[PatchTask]:
-    tasks = []
-    for pid in dec.unique_ids:
-        p = dec.patch(pid)
-        tasks.append(
-            PatchTask(
-                patch_id=pid,
-                required=p.required,
-                allowed=p.allowed,
-                floor=p.floor,
-                strategy=settings.strategy,
-                seed=settings.seed,
-                search=settings.search,
-                train=settings.train,
-                warm_start=settings.warm_start,
-            )
-        )
+    tasks = [_task(dec.patch(pid), settings) for pid in dec.unique_ids]
     # Longest first (by voxels to place, the cost's proxy, Fig. 6.4): a pool then ends on
     # the small patches rather than leaving its other workers idle behind one large one.
     tasks.sort(key=lambda t: -int(np.count_nonzero(t.required)))
@@ -166,25 +178,76 @@ def plan_target(
             progress(stage, fraction, message)
 
     cells = np.asarray(cells, dtype=np.int64).reshape(-1, 3)
-    # plans by patch content (required, allowed, floor): a pass that plans some windows whole
-    # keeps every band it already has
-    known: dict[bytes, PatchResult] = {}
-    solves: list[PatchPlan] = []
+    memo = _Memo()
     whole: frozenset[int] = frozenset()
     while True:
         outcome, stuck = _plan_pass(
-            cells, scaffold, settings, executor, oracle, judge, say, whole, known, solves, t0
+            cells, scaffold, settings, executor, oracle, judge, say, whole, memo, t0
         )
         if not settings.repeats or outcome.complete or stuck <= whole:
             break
         whole |= stuck
         say("merge", 0.05, f"windows {sorted(stuck)} planned whole: a band of each did not plan")
+    outcome.speculative = memo.speculative + list(memo.ahead.values())
     say("done", 1.0, f"coverage {outcome.coverage:.3f}")
     return outcome
 
 
 def _content(p: Patch) -> bytes:
     return p.required.tobytes() + p.allowed.tobytes() + p.floor.tobytes()
+
+
+@dataclass
+class _Memo:
+    """What the passes of one plan share."""
+
+    known: dict[bytes, PatchResult] = field(default_factory=dict)
+    """Plans by patch content (required, allowed, floor): a pass that plans some windows whole
+    keeps every band it already has."""
+    ahead: dict[bytes, PatchPlan] = field(default_factory=dict)
+    """Finished spares' plans by content, not yet used by any pass."""
+    solves: list[PatchPlan] = field(default_factory=list)
+    speculative: list[PatchPlan] = field(default_factory=list)
+    """Stopped spares' partial work."""
+
+    def lookup(self, key: bytes) -> PatchResult | None:
+        """The plan of a patch of this content, if one was made; a spare's, once used, counts
+        among the solves."""
+        hit = self.known.get(key)
+        if hit is None and key in self.ahead:
+            hit = self.known[key] = self.ahead.pop(key)
+            self.solves.append(hit)
+        return hit
+
+
+def _spares(
+    cells: NDArray[np.int64],
+    scaffold: NDArray[np.int64] | None,
+    settings: PlanSettings,
+    dec: Decomposition,
+    whole: frozenset[int],
+    todo: list[PatchTask],
+    memo: _Memo,
+) -> list[tuple[Spare, bytes]]:
+    """For each window cut into bands some of whose plans are still to make: the task of that
+    window whole (as the next pass would build it, were a band not to plan) and its content."""
+    if settings.strategy != "rl" or not settings.spares or not settings.repeats:
+        return []
+    training = {t.patch_id for t in todo}
+    windows = [p.window for p in dec.patches]
+    out = []
+    for w in sorted({w for w in windows if windows.count(w) > 1}):
+        watch = frozenset(p.representative for p in dec.patches if p.window == w) & training
+        if not watch:
+            continue
+        merged = decompose(cells, scaffold, repeats=True, whole=whole | {w})
+        for p in merged.patches:
+            if p.window == w:
+                rep = merged.patch(p.representative)
+                key = _content(rep)
+                if key not in memo.known and key not in memo.ahead:
+                    out.append((Spare(_task(rep, settings), watch), key))
+    return out
 
 
 def _plan_pass(
@@ -196,12 +259,13 @@ def _plan_pass(
     judge: StateOracle | None,
     say: ProgressFn,
     whole: frozenset[int],
-    known: dict[bytes, PatchResult],
-    solves: list[PatchPlan],
+    memo: _Memo,
     t0: float,
 ) -> tuple[PlanOutcome, frozenset[int]]:
     """One decomposition planned, stitched and certified (module doc), and the windows whose
-    bands did not all plan or whose physics repair ran out (to plan whole next)."""
+    bands did not all plan or whose physics repair ran out (to plan whole next). A pass in
+    which a band did not plan is neither certified nor repaired: its windows are planned whole
+    next, and the next pass certifies the whole."""
     say("decompose", 0.0, f"{len(cells)} voxels")
     dec = decompose(cells, scaffold, repeats=settings.repeats, whole=whole)
     tasks = _tasks(dec, settings)
@@ -219,16 +283,28 @@ def _plan_pass(
     results: dict[int, PatchResult] = {}
     todo = []
     for t in tasks:
-        hit = known.get(_content(dec.patch(t.patch_id)))
+        hit = memo.lookup(_content(dec.patch(t.patch_id)))
         if hit is None:
             todo.append(t)
         else:
             results[t.patch_id] = dataclasses.replace(hit, patch_id=t.patch_id)
-    for r in executor.map(todo, on_done):
+    spares = _spares(cells, scaffold, settings, dec, whole, todo, memo)
+    for r in executor.map(todo, on_done, [s for s, _ in spares]):
         results[r.patch_id] = r
-        known[_content(dec.patch(r.patch_id))] = r
+        memo.known[_content(dec.patch(r.patch_id))] = r
         if isinstance(r, PatchPlan):
-            solves.append(r)
+            memo.solves.append(r)
+    for s, key in spares:
+        if isinstance(s.result, PatchPlan):  # a finished spare is the next pass's own solve
+            if s.stopped:
+                memo.speculative.append(s.result)
+            else:
+                memo.ahead[key] = s.result
+    windows = [p.window for p in dec.patches]
+    band_windows = {w for w in windows if windows.count(w) > 1}
+    band_failed = any(
+        dec.patch(pid).window in band_windows and not r.complete for pid, r in results.items()
+    )
     required = {tuple(c) for c in cells.tolist()}
     plan_s = certify_s = 0.0
     banned: dict[int, list[NDArray[np.int64]]] = {}
@@ -247,7 +323,7 @@ def _plan_pass(
         coverage = covered / len(required) if required else 1.0
         report = None
         unstable = 0
-        if not (settings.certify and oracle is not None and steps):
+        if not (settings.certify and oracle is not None and steps) or band_failed:
             break
         say("certify", 0.87, f"{len(steps)} prefixes (round {round_})")
         t1 = time.perf_counter()
@@ -288,7 +364,7 @@ def _plan_pass(
         for r in executor.map(retry):
             results[r.patch_id] = r
             if isinstance(r, PatchPlan):
-                solves.append(r)
+                memo.solves.append(r)
     # a band that does not plan (or plans only into an order that does not stand) may plan
     # inside its whole window, where blocks may cross the band's cuts
     incomplete = {
@@ -296,8 +372,6 @@ def _plan_pass(
         for pid, r in results.items()
         if not (isinstance(r, PatchPlan) and r.complete)
     }
-    windows = [p.window for p in dec.patches]
-    band_windows = {w for w in windows if windows.count(w) > 1}
     stuck = frozenset((incomplete | exhausted) & band_windows)
     outcome = PlanOutcome(
         steps=steps,
@@ -311,7 +385,7 @@ def _plan_pass(
         unstable_voxels=unstable,
         plan_s=plan_s,
         certify_s=certify_s,
-        solves=solves,
+        solves=memo.solves,
     )
     return outcome, stuck
 

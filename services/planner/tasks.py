@@ -9,6 +9,7 @@ mask; only the chooser differs.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal
 
@@ -133,8 +134,11 @@ def plan_from_rows(
     )
 
 
-def solve_patch(task: PatchTask) -> PatchPlan:
-    """Plan one patch with the task's strategy (runs in any process)."""
+def solve_patch(task: PatchTask, should_stop: Callable[[], bool] | None = None) -> PatchPlan:
+    """Plan one patch with the task's strategy (runs in any process).
+
+    should_stop: polled at every training step of the ``rl`` strategy; once it answers True the
+    training ends with stop "cancelled" (an executor stopping a spare it no longer needs)."""
     t0 = time.perf_counter()
     ws = task.workspace()
     if task.strategy == "search":
@@ -146,8 +150,9 @@ def solve_patch(task: PatchTask) -> PatchPlan:
     from services.planner.learn import TrainSettings, train_patch
 
     result = train_patch(
-        ws, task.train or TrainSettings(), task.seed, task.warm_start, task.resumed(ws)
-    )
+        ws, task.train or TrainSettings(), task.seed, task.warm_start, task.resumed(ws),
+        should_stop,
+    )  # fmt: skip
     return plan_from_rows(
         task, ws, result.placements, result.coverage, result.complete, result.stop,
         result.legal_counts, time.perf_counter() - t0, env_steps=result.env_steps,

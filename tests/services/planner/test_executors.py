@@ -10,7 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from services.planner.executors import LocalExecutor, PatchFailure, PatchResult, RayExecutor
+from services.planner.executors import (
+    LocalExecutor,
+    PatchFailure,
+    PatchResult,
+    RayExecutor,
+    Spare,
+)
 from services.planner.tasks import PatchPlan, PatchTask
 
 W = 16
@@ -113,3 +119,47 @@ def test_private_ray_stays_on_loopback(ray_executor: RayExecutor) -> None:
     assert len(nodes) == 1
     assert nodes[0]["NodeManagerAddress"] == "127.0.0.1"
     assert ray.cluster_resources().get("CPU") == 2
+
+
+def long_training() -> PatchTask:
+    """A 10x10x5 box to train on for up to two minutes: a spare nobody should wait for."""
+    from services.planner.learn import TrainSettings
+
+    box = np.zeros((W, W, W), dtype=bool)
+    box[0:10, 0:10, 0:5] = True
+    train = TrainSettings(time_limit_s=120.0, guided_fallback=False, keep_sampled=False)
+    return PatchTask(5, box, box, np.ones((W, W), dtype=bool), strategy="rl", train=train)
+
+
+def test_local_executor_stops_a_spare_once_its_tasks_complete() -> None:
+    spare = Spare(long_training(), watch=frozenset({7}))
+    with LocalExecutor(max_workers=2) as ex:
+        (plan,) = ex.map(small_tasks()[:1], spares=[spare])
+        assert plan.complete
+        assert spare.stopped
+        assert isinstance(spare.result, PatchPlan) and spare.result.stop == "cancelled"
+        assert spare.result.env_steps < 4096  # it ended at the flag, not at its time limit
+        (again,) = ex.map(small_tasks()[1:])  # the worker it ran on is still in the pool
+        assert again.complete
+
+
+def test_a_spare_whose_task_fails_runs_to_the_end() -> None:
+    with LocalExecutor(max_workers=1) as ex:
+        spare = Spare(small_tasks()[0], watch=frozenset({3}))
+        (failure,) = ex.map([broken_task()], spares=[spare])
+    assert isinstance(failure, PatchFailure)
+    assert not spare.stopped
+    assert isinstance(spare.result, PatchPlan) and spare.result.complete
+
+
+def test_ray_runs_a_spare_its_failed_task_needs(ray_executor: RayExecutor) -> None:
+    spare = Spare(small_tasks()[0], watch=frozenset({3}))
+    (failure,) = ray_executor.map([broken_task()], spares=[spare])
+    assert isinstance(failure, PatchFailure)
+    assert isinstance(spare.result, PatchPlan) and spare.result.complete
+
+
+def test_ray_kills_a_spare_once_its_tasks_complete(ray_executor: RayExecutor) -> None:
+    spare = Spare(long_training(), watch=frozenset({7}))
+    (plan,) = ray_executor.map(small_tasks()[:1], spares=[spare])
+    assert plan.complete and spare.stopped and spare.result is None

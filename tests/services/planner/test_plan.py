@@ -8,7 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from services.planner.buildability import CertifyOutcome, RobotSetup, Stance
-from services.planner.executors import OnDone, PatchResult
+from services.planner.executors import OnDone, PatchResult, Spare
 from services.planner.learn import TrainSettings
 from services.planner.patches import PATCH_CELLS
 from services.planner.plan import PlanSettings, plan_target
@@ -24,7 +24,12 @@ class InlineExecutor:
     def __init__(self) -> None:
         self.tasks: list[PatchTask] = []
 
-    def map(self, tasks: Sequence[PatchTask], on_done: OnDone | None = None) -> list[PatchResult]:
+    def map(
+        self,
+        tasks: Sequence[PatchTask],
+        on_done: OnDone | None = None,
+        spares: Sequence[Spare] = (),
+    ) -> list[PatchResult]:
         out: list[PatchResult] = []
         for t in tasks:
             self.tasks.append(t)
@@ -134,14 +139,19 @@ def test_checker_verdicts_come_back_with_the_plan() -> None:
 class BandStarvingExecutor(InlineExecutor):
     """Gives every band (a task shorter than its window) no search budget, so none plans."""
 
-    def map(self, tasks: Sequence[PatchTask], on_done: OnDone | None = None) -> list[PatchResult]:
+    def map(
+        self,
+        tasks: Sequence[PatchTask],
+        on_done: OnDone | None = None,
+        spares: Sequence[Spare] = (),
+    ) -> list[PatchResult]:
         starved = [
             dataclasses.replace(t, search=SearchSettings(node_budget=1))
             if int(np.argwhere(t.required)[:, 2].max()) + 1 < PATCH_CELLS
             else t
             for t in tasks
         ]
-        return super().map(starved, on_done)
+        return super().map(starved, on_done, spares)
 
 
 def test_a_tall_wall_plans_in_repeat_bands() -> None:
@@ -171,3 +181,68 @@ def test_a_window_whose_bands_do_not_plan_is_planned_whole() -> None:
     assert out.complete and out.coverage == 1.0
     assert len(out.decomposition.patches) == 1  # the window, uncut
     assert len(executor.tasks) == 3  # two bands tried, then the whole window
+
+
+class SpareRunningExecutor(InlineExecutor):
+    """Solves every task with the search strategy (bands starved when ``starve``), then each
+    spare still needed, as a pool's idle worker would: the plan logic of spares, untrained."""
+
+    def __init__(self, starve: bool) -> None:
+        super().__init__()
+        self.starve = starve
+        self.spares: list[Spare] = []
+
+    def map(
+        self,
+        tasks: Sequence[PatchTask],
+        on_done: OnDone | None = None,
+        spares: Sequence[Spare] = (),
+    ) -> list[PatchResult]:
+        searched = [dataclasses.replace(t, strategy="search") for t in tasks]
+        solver = BandStarvingExecutor() if self.starve else InlineExecutor()
+        out = solver.map(searched, on_done)
+        self.tasks += solver.tasks
+        by_patch = {r.patch_id: r for r in out}
+        for s in spares:
+            self.spares.append(s)
+            if s.needed(by_patch):
+                s.result = solve_patch(dataclasses.replace(s.task, strategy="search"))
+        return out
+
+
+def test_a_window_whose_bands_do_not_plan_comes_whole_from_its_spare() -> None:
+    occ = np.ones((4, 16, PATCH_CELLS), dtype=bool)
+    executor = SpareRunningExecutor(starve=True)
+    certified: list[int] = []
+
+    def counting(
+        blocks: Sequence[tuple[str, np.ndarray]], stances: Sequence[Sequence[Stance]]
+    ) -> CertifyOutcome:
+        certified.append(len(blocks))
+        return physics(blocks, stances)
+
+    settings = PlanSettings(strategy="rl", robots=RobotSetup(mode="none"))
+    out = plan_target(_cells(occ), settings, executor, counting)
+    assert out.complete and out.coverage == 1.0
+    assert len(out.decomposition.patches) == 1  # the window, uncut
+    assert len(executor.tasks) == 2  # the two bands; the whole window was the spare's
+    (spare,) = executor.spares
+    assert spare.watch == {t.patch_id for t in executor.tasks}
+    assert int(spare.task.required.sum()) == int(occ.sum())
+    assert len(out.solves) == 3 and out.solves[-1] is spare.result
+    assert out.speculative == []
+    assert certified == [len(out.steps)]  # the pass whose bands failed was not certified
+
+
+def test_a_spare_its_bands_do_not_need_is_not_used() -> None:
+    occ = np.ones((4, 16, PATCH_CELLS), dtype=bool)
+    executor = SpareRunningExecutor(starve=False)
+    settings = PlanSettings(strategy="rl", certify=False)
+    out = plan_target(_cells(occ), settings, executor, None)
+    assert out.complete and len(out.decomposition.patches) == 8
+    (spare,) = executor.spares
+    assert spare.result is None and out.speculative == []
+    assert len(out.solves) == 2
+    searching = SpareRunningExecutor(starve=False)
+    assert plan_target(_cells(occ), PlanSettings(certify=False), searching, None).complete
+    assert searching.spares == []  # the search strategy is offered no spares
