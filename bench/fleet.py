@@ -32,6 +32,7 @@ import argparse
 import sys
 import tempfile
 import time
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -194,7 +195,10 @@ def row(label: str, layout: Layout, robots: int, judge: StanceJudge | None) -> t
           "stopped rising")  # fmt: skip
     failed = [f for s in parallel.structures for f in s.failed]
     if failed:
-        print(f"{'':<28} {len(failed)} unplaced, e.g. block {failed[0][0]}: {failed[0][2]}")
+        reasons = Counter(f[2] for f in failed)
+        why = "; ".join(f"{n} {r} (e.g. block {next(f[0] for f in failed if f[2] == r)})"
+                        for r, n in reasons.most_common())  # fmt: skip
+        print(f"{'':<28} {len(failed)} unplaced: {why}")
     return moves, cells
 
 

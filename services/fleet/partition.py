@@ -9,11 +9,14 @@ twin's own 2x2 pad; ``services.fleet.column``). Within its span a stripe stands 
 column can rise highest (``climb_limit``), the nearest such place to the span's centre: a face
 is the footprint's bounding box, and the structure may touch it only here and there (a cart's
 wheels, a tower under a cantilever's arm), so a stripe at the centre of the face can stand
-where nothing rises beside it and its robot would never leave the ground. A face whose every
-place keeps the column where the bare ground would (nothing rises beside it) is skipped for
-the next face, in the given order, where the structure does lift a column and another stripe
-fits, its robot having no work above its start there; where no face is such, it keeps its
-own. A stripe may also be given (a column dragged anywhere, into the structure too, §5.1.2).
+where nothing rises beside it and its robot would never leave the ground. Where its column
+rises higher there, a stripe stands up to a column's depth in from the face, its first two
+courses above its start clear of structure: under eaves, flush against the walls below. A face
+whose every place keeps the column where the bare ground would (nothing rises beside it) is
+skipped for the face, of those where the structure does lift a column and another stripe fits,
+with the fewest stripes so far (the next in the given order on a tie), its robot having no work
+above its start there; where no face is such, it keeps its own. A stripe may also be given (a
+column dragged anywhere, into the structure too, §5.1.2).
 
 **Partition.** Every block goes to the robot of the nearest stripe: the plan distance, in
 cells, from the block's footprint centre to the stripe's pad centre (ties to the lower robot
@@ -56,6 +59,15 @@ twin's 2x2 pad (``services.fleet.column``)."""
 CLIMB_REACH_CELLS: Final[int] = 2
 """How far from its pad (plan cells) the structure a robot stands on to drop a climb plate
 may be: the pad's own width (the gestures reach a 2x2 seat from a stripe beside it)."""
+
+MAX_DEPTH_CELLS: Final[int] = PAD_CELLS
+"""How far in from its face of the footprint's bounding box a stripe may stand: the box's face
+is the widest course's edge (a roof's eaves), so the walls below may stand a column's depth in."""
+
+CLEAR_COURSES: Final[int] = 2
+"""Courses above its start a stripe standing in from the face must find clear of structure: an
+overhang above it is fine (its blocks there become the column's climb steps, a column dragged
+into the structure, ``services.fleet.column``), a wall at its foot is not."""
 
 Column = tuple[int, int]
 
@@ -100,18 +112,28 @@ def footprint(blocks: Sequence[BlockPlacement]) -> tuple[int, int, int, int]:
 
 
 def _stripe_at(
-    robot: int, face: Face, along: int, width: int, box: tuple[int, int, int, int]
+    robot: int,
+    face: Face,
+    along: int,
+    width: int,
+    box: tuple[int, int, int, int],
+    depth: int = 0,
 ) -> Stripe:
     """The stripe flush against ``face`` of the footprint ``box`` whose minimum corner along
-    the face is ``along``."""
+    the face is ``along``, moved ``depth`` cells in from the face (under an overhang)."""
     i0, j0, i1, j1 = box
     if face == "-x":
-        return Stripe(robot, face, i0 - PAD_CELLS, along, width)
+        return Stripe(robot, face, i0 - PAD_CELLS + depth, along, width)
     if face == "+x":
-        return Stripe(robot, face, i1 + 1, along, width)
+        return Stripe(robot, face, i1 + 1 - depth, along, width)
     if face == "-y":
-        return Stripe(robot, face, along, j0 - PAD_CELLS, width)
-    return Stripe(robot, face, along, j1 + 1, width)
+        return Stripe(robot, face, along, j0 - PAD_CELLS + depth, width)
+    return Stripe(robot, face, along, j1 + 1 - depth, width)
+
+
+def _clear_below(courses: Mapping[Column, set[int]], stripe: Stripe, course: int) -> bool:
+    """No structure cell in the stripe's column below ``course``."""
+    return all(k >= course for c in stripe.columns for k in courses.get(c, ()))
 
 
 def _place_on_face(
@@ -137,12 +159,23 @@ def _place_on_face(
     if last < first:
         return _stripe_at(robot, face, centre, width, box)
 
-    def rank(a: int) -> tuple[int, bool, int, int, int]:
-        st = _stripe_at(robot, face, a, width, box)
+    def rank(place: tuple[int, int]) -> tuple[int, bool, bool, int, int, int]:
+        a, depth = place
+        st = _stripe_at(robot, face, a, width, box, depth)
         limit = climb_limit(courses, st, start_level)
-        return limit, a == centre, _flush_cells(courses, st), -abs(a - centre), -a
+        return limit, depth == 0, a == centre, _flush_cells(courses, st), -abs(a - centre), -a
 
-    return _stripe_at(robot, face, max(range(first, last + 1), key=rank), width, box)
+    places = [
+        (a, d)
+        for a in range(first, last + 1)
+        for d in range(MAX_DEPTH_CELLS + 1)
+        if d == 0
+        or _clear_below(
+            courses, _stripe_at(robot, face, a, width, box, d), CLEAR_COURSES + start_level
+        )
+    ]
+    a, depth = max(places, key=rank)
+    return _stripe_at(robot, face, a, width, box, depth)
 
 
 def stock_stripes(
@@ -155,7 +188,8 @@ def stock_stripes(
     """One stripe per robot (module docstring): robot r on face ``faces[r % len(faces)]``, or,
     where the structure lets no column there rise higher than the bare ground does from
     ``start_level`` (the columns' top at t = 0, voxels) or the face has no room for another
-    stripe, the next face in ``faces`` that does and has (its own where none); each face's
+    stripe, the face that does and has with the fewest stripes so far (the first in ``faces``
+    from r's own on a tie; its own where none); each face's
     stripes in equal spans along it, each ``width`` cells along it and where its column rises
     highest in its span (``_place_on_face``)."""
     if robots < 1:
@@ -175,7 +209,10 @@ def stock_stripes(
     members: dict[Face, list[int]] = {f: [] for f in faces}
     for r in range(robots):
         turn = [faces[(r + n) % len(faces)] for n in range(len(faces))]
-        face = next((f for f in turn if rising[f] and len(members[f]) < room(f)), turn[0])
+        open_ = [f for f in turn if rising[f] and len(members[f]) < room(f)]
+        # the rising face with the fewest stripes yet, its own first on a tie: where a face
+        # does not rise its robot does not crowd the next one while another has fewer
+        face = min(open_, key=lambda f: len(members[f])) if open_ else turn[0]
         members[face].append(r)
     out: list[Stripe] = []
     for face, rs in members.items():

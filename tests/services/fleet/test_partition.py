@@ -129,9 +129,9 @@ def test_a_pedestal_column_starts_two_courses_up_whatever_stands_beside_it() -> 
 
 def test_a_stripe_slides_along_its_face_to_where_its_column_can_rise() -> None:
     """The -y face's centre is the gap between the wheels, where nothing is built below
-    course 2: a column there stays on its pedestal. The stripe stands flush against a wheel
-    instead, from whose courses its climb plates drop, and its robot gets the blocks it can
-    reach there."""
+    course 2: a column there, at the face, stays on its pedestal. Flush against a wheel it
+    rises to course 4; standing a column's depth in, in the gap between the wheels and against
+    the deck's beam, to course 5, and its robot gets the blocks it can reach there."""
     (s,) = stock_stripes(CART, 1, faces=("-y",), width=4, start_level=2)
     courses: dict[tuple[int, int], set[int]] = {}
     for b in CART:
@@ -139,9 +139,9 @@ def test_a_stripe_slides_along_its_face_to_where_its_column_can_rise() -> None:
             courses.setdefault((i, j), set()).add(k)
     centred = Stripe(0, "-y", 4, -2, 4)  # the old place: the face's centre
     assert climb_limit(courses, centred, 2) == 2
-    assert s.face == "-y" and s.pad_j == -2 and climb_limit(courses, s, 2) == 4
-    wheels = {(i, 0) for i in (0, 1, 10, 11)}
-    assert {(i, s.pad_j + PAD_CELLS) for i in range(s.pad_i, s.pad_i + 4)} & wheels  # flush
+    assert climb_limit(courses, Stripe(0, "-y", 2, -2, 4), 2) == 4  # flush against a wheel
+    assert (s.face, s.pad_j) == ("-y", 0) and climb_limit(courses, s, 2) == 5
+    assert not s.columns & set(courses)  # in the gap, clear of the wheels
     owners = partition(CART, [s], start_levels={0: 2})
     assert owners == [0] * len(CART)
 
@@ -155,3 +155,39 @@ def test_a_face_nothing_rises_beside_goes_to_the_next_face_that_does() -> None:
     assert not stripes[0].columns & stripes[1].columns
     # with only the -x face left to it, the second robot keeps its own face (no room)
     assert [s.face for s in stock_stripes(CANTILEVER, 2, faces=("-x", "+x"))] == ["-x", "+x"]
+
+
+def eaves(overhang: int) -> list[BlockPlacement]:
+    """An 8x8 core four courses high under a roof whose eaves overhang -y and +y."""
+    return [
+        *(BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(i, j, k))
+          for k in range(4) for i in range(0, 8, 2) for j in range(overhang, overhang + 8, 2)),
+        *(BlockPlacement(block="2x2", yaw_quarter_turns=0, anchor=(i, j, 4))
+          for i in range(0, 8, 2) for j in range(0, 2 * overhang + 8, 2)),
+    ]  # fmt: skip
+
+
+def test_a_stripe_stands_under_the_eaves_against_the_wall() -> None:
+    """The footprint's -y and +y faces are the eaves' edges, two cells off the walls: the
+    stripes there stand a column's depth in, under the eaves, flush against the walls, and
+    their columns rise with the walls (the eave above becomes the column's climb step)."""
+    blocks = eaves(2)
+    stripes = stock_stripes(blocks, 4, width=4, start_level=2)
+    assert [s.face for s in stripes] == ["-x", "+x", "-y", "+y"]
+    assert (stripes[2].pad_j, stripes[3].pad_j) == (0, 10)  # the walls: j = 2 .. 9
+    limits = climb_limits(blocks, stripes, dict.fromkeys(range(4), 2))
+    assert limits[2] >= 5 and limits[3] >= 5
+    assert {2, 3} <= set(partition(blocks, stripes, start_levels=dict.fromkeys(range(4), 2)))
+
+
+def test_robots_of_faces_that_do_not_rise_spread_over_the_faces_that_do() -> None:
+    """Eaves four cells deep: no column on the -y or +y face rises off its pedestal, so those
+    faces' robots go to the -x and +x faces, one each, not both to -x."""
+    blocks = eaves(4)
+    stripes = stock_stripes(blocks, 4, width=4, start_level=2)
+    assert [s.face for s in stripes] == ["-x", "+x", "-x", "+x"]
+    limits = climb_limits(blocks, stripes, dict.fromkeys(range(4), 2))
+    assert all(limits[r] > 2 for r in range(4))  # every column rises off its pedestal
+    for a in range(4):
+        for b in range(a):
+            assert not stripes[a].columns & stripes[b].columns
