@@ -259,6 +259,19 @@ def test_time_limit_stops_training() -> None:
     assert r.env_steps < 4 * 128 + 1
 
 
+def test_should_stop_cancels_training_at_the_next_step() -> None:
+    polls: list[int] = []
+
+    def stop() -> bool:  # answers True from the tenth poll on
+        polls.append(1)
+        return len(polls) >= 10
+
+    r = train_patch(cantilever(), TrainSettings(), seed=0, warm_start=None, should_stop=stop)
+    assert r.stop == "cancelled" and not r.complete
+    assert 0 < r.env_steps <= 10 * TrainSettings().n_envs  # one poll per vectorised step
+    assert len(polls) == 10  # no fallback search after a cancel
+
+
 def test_an_unfinished_policy_hands_over_to_the_guided_search() -> None:
     r = train_patch(cantilever(), TrainSettings(time_limit_s=0.0), seed=0, warm_start=None)
     assert r.stop in {"guided", "search", "complete"}
