@@ -6,13 +6,15 @@ job does, and built with its supports), then built by the fleet simulation
 (``services.fleet.simulate``) with every cycle planned by the twin's ``cycle`` handler in this
 process (the service's code path without the bus). Per row:
 placements, climb plates, moves, moves per cell, simulated build time in Fig. 6.8's three modes
-(sequential ideal, sequential with step-on, the fleet in parallel), the step-on overhead (the
-thesis: 26-37 % at two robots, 10 % at four on the voxel cart), conflicts deferred, and the
-wall seconds the simulation took, and under it the climb columns' material (Fig. 5.3d's
-pre-placed pedestals, the climb plates and their cells, the blocks a dragged column made
-support). The village row lays several structures out side by side and compares its parallel
-time with the slowest of them built alone. ``--drag`` adds, under each row, the same structure
-with robot 0's column dragged into it by its own depth (§5.1.2's supports inside structures).
+(sequential ideal, sequential with step-on, the fleet in parallel: §6.4's sequential build over
+the fleet size, and beside it the parallel build simulated), the step-on overhead on the
+sequential builds (the thesis: 26-37 % at two robots, 10 % at four on the voxel cart),
+conflicts deferred, and the wall seconds the simulation took, and under it the step-on moves,
+the climb columns' material (Fig. 5.3d's pre-placed pedestals, the climb plates and their
+cells, the blocks a dragged column made support). The village row lays several structures
+out side by side and compares its parallel time with the slowest of them built alone.
+``--drag`` adds, under each row, the same structure with robot 0's column dragged into it by
+its own depth (§5.1.2's supports inside structures).
 
     .venv/bin/python bench/fleet.py                              # the default rows
     .venv/bin/python bench/fleet.py --rows simple-bench:2 voxel-cart:4
@@ -59,7 +61,17 @@ from services.stability.handlers import handle_analyse, handle_load_map
 from services.twin.handlers import handle_cycle
 
 THESIS_STEP_ON = {2: "26-37 %", 4: "10 %"}
-"""§6.4: the step-on overhead by fleet size."""
+"""§6.4: the step-on overhead by fleet size ("26-37 % at two robots and 10 % at four robots on
+the voxel cart"; the voxel cart is the thesis's only four-robot build, Table D.3, and no
+two-robot cart is reported)."""
+
+
+def thesis_step_on(name: str, robots: int) -> str:
+    """The thesis's step-on overhead for this structure and fleet, or "-" where it reports none."""
+    if (robots == 4) != (name == "voxel-cart"):
+        return "-"
+    return THESIS_STEP_ON.get(robots, "-")
+
 
 GAP_CELLS = 6
 
@@ -157,9 +169,16 @@ def hms(s: float) -> str:
     return f"{h} h {m:02d} min" if h else f"{m} min {sec:02d} s"
 
 
-def row(label: str, layout: Layout, robots: int, judge: StanceJudge | None) -> tuple[int, int]:
+def row(
+    label: str, layout: Layout, robots: int, judge: StanceJudge | None, thesis: str = "-"
+) -> tuple[int, int]:
     """One row of the table; returns (moves, cells placed) of its parallel build (moves per
-    cell over the structure cells placed, not the target's: a partial build is not cheap)."""
+    cell over the structure cells placed, not the target's: a partial build is not cheap).
+    The step-on overhead is §6.4's: the sequential build with step-on over the sequential
+    ideal one, minus one ("both overheads are measured for sequential execution, with one
+    robot moving at a time"). Two parallel figures: Fig. 6.8's (§6.4: "it divides the
+    sequential build by the fleet size and carries none of the coordination overhead"), and
+    the fleet simulated working simultaneously, every coordination wait paid."""
     t0 = time.perf_counter()
     ideal = run(layout, False, True, judge)
     step_on = run(layout, True, True, judge)
@@ -171,12 +190,18 @@ def row(label: str, layout: Layout, robots: int, judge: StanceJudge | None) -> t
     moves = sum(s.moves for s in parallel.structures)
     cells = max(sum(len(e.cells) for e in parallel.events if e.kind != "support"), 1)
     overhead = 100.0 * (step_on.sim_time_s / ideal.sim_time_s - 1.0) if ideal.sim_time_s else 0.0
-    thesis = THESIS_STEP_ON.get(robots, "-")
+    divided = hms(ideal.sim_time_s / robots) if robots else "-"
     print(
         f"{label:<28} {placed:>5}/{planned:<5} {plates:>4} {moves:>6} {moves / cells:>6.2f} "
-        f"{hms(ideal.sim_time_s):>12} {hms(step_on.sim_time_s):>12} {hms(parallel.sim_time_s):>12}"
-        f" {overhead:>6.1f} % [{thesis:>8}] {parallel.conflicts:>5} {wall:>8.1f}",
+        f"{hms(ideal.sim_time_s):>12} {hms(step_on.sim_time_s):>12} {divided:>12} "
+        f"{hms(parallel.sim_time_s):>12} {overhead:>6.1f} % [{thesis:>8}] "
+        f"{parallel.conflicts:>5} {wall:>8.1f}",
         flush=True,
+    )
+    steps = sum(s.step_on_moves for s in step_on.structures)
+    print(
+        f"{'':<28} step-on: {steps} step-on moves, {step_on.placements} placed with it on "
+        f"against {ideal.placements} off"
     )
     rides = sum(s.elevator_half_steps for s in parallel.structures)
     waits = sum(s.elevator_wait_s for s in parallel.structures)
@@ -230,7 +255,8 @@ def cost_model(moves: int, cells: int, out: Path) -> None:
 def header() -> None:
     print(
         f"{'structure (robots)':<28} {'placed':>11} {'plat':>4} {'moves':>6} {'mv/cell':>6} "
-        f"{'sequential':>12} {'seq+step-on':>12} {'parallel':>12} {'step-on':>8} "
+        f"{'sequential':>12} {'seq+step-on':>12} {'seq/robots':>12} {'simulated':>12} "
+        f"{'step-on':>8} "
         f"{'[thesis]':>10} {'confl':>5} {'wall s':>8}"
     )
 
@@ -306,15 +332,20 @@ def main() -> int:
             )
         return cache[name]
 
-    print("== fleet builds (Fig. 6.8's three modes; simulated time, 9.0 s per move)")
+    print(
+        "== fleet builds (Fig. 6.8's three modes; simulated time, 9.0 s per move; parallel "
+        "as Fig. 6.8's sequential / robots, and simulated)"
+    )
     header()
     for name, robots in parse(args.rows):
         entry = (name, blocks(name), robots)
-        moves, cells = row(f"{name} ({robots})", scene_of([entry], 1, kind), robots, judge)
+        thesis = thesis_step_on(name, robots)
+        moves, cells = row(f"{name} ({robots})", scene_of([entry], 1, kind), robots, judge, thesis)
         totals[0] += moves
         totals[1] += cells
         if args.drag:
-            row(f"{name} ({robots}) dragged", scene_of([entry], 1, kind, True), robots, judge)
+            layout = scene_of([entry], 1, kind, True)
+            row(f"{name} ({robots}) dragged", layout, robots, judge, thesis)
     if args.village:
         entries = [(n, blocks(n), r) for n, r in parse(args.village)]
         layout = scene_of(entries, args.copies, kind)

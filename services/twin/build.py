@@ -283,9 +283,15 @@ def step_on_walks(
     world: World, stance: Stance, home: Stance, cells: Sequence[Cell], settings: BuildSettings
 ) -> tuple[tuple[Step, ...] | None, tuple[Step, ...] | None]:
     """§5.1.2's real mode: a walk onto a tread of the placed block and a walk home from it,
-    both found, or (None, None)."""
+    both found, or (None, None). Of every tread with both walks, the one whose step-on and walk
+    home take the least time (the first in ``_tread_goals``'s order on a tie): the thesis names
+    no tread, and the first one found, taken before, was the lowest (i, j) on the block top
+    wherever the robot stood (on the two-robot simple bench that made the step-on premium
+    26.8 % of the sequential build instead of 17.8 %)."""
     base = settings.plan_settings or PlanSettings()
     short = replace(base, node_budget=STEP_ON_NODE_BUDGET)
+    best: tuple[tuple[Step, ...], tuple[Step, ...]] | None = None
+    best_s = 0.0
     for tread in _tread_goals(cells):
         if not world.stripe_legal(tread.stripe(), tread.h):
             continue
@@ -294,9 +300,12 @@ def step_on_walks(
             continue
         end = on.path[-1].stance if on.path else stance
         steps = walk_to(world, end, home, settings.plan_settings)
-        if steps is not None:
-            return on.path, steps
-    return None, None
+        if steps is None:
+            continue
+        total_s = sum(st.action.duration_s for st in (*on.path, *steps))
+        if best is None or total_s < best_s:
+            best, best_s = (on.path, steps), total_s
+    return best if best is not None else (None, None)
 
 
 def plan_cycle(

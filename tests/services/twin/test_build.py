@@ -290,3 +290,48 @@ def test_a_planned_cycle_is_the_executors_cycle() -> None:
     ]
     assert planned.landed == first.cells and planned.moves == first.moves
     assert planned.duration_s == pytest.approx(first.end_s - first.start_s)
+
+
+def test_step_on_takes_the_cheapest_tread() -> None:
+    """Real mode steps onto the tread of the placed block whose step-on and walk home take
+    the least time, not the first tread that has both walks."""
+    from dataclasses import replace
+
+    from services.twin.build import (
+        STEP_ON_NODE_BUDGET,
+        _tread_goals,
+        select_placement,
+        step_on_walks,
+        stock_stance,
+        walk_to,
+    )
+    from services.twin.stance import Goal, PlanSettings, plan
+
+    blocks = solid_cube_blocks(4)
+    home = stock_stance([c for b in blocks for c in cells_of(b)], "-x", 0)
+    s = BuildSettings()
+    first = blocks[0]
+    world = World(frozenset())
+    picked = select_placement(world, home, home, first.block, cells_of(first),
+                              first.yaw_quarter_turns, support=False, settings=s)  # fmt: skip
+    assert not isinstance(picked, str)
+    choice = picked[0]
+    assert choice.stance is not None
+    landed = list(choice.landing_cells)
+    after = world.with_slabs({(i, j, 2 * k + d) for i, j, k in landed for d in (0, 1)})
+    on, back = step_on_walks(after, choice.stance, home, landed, s)
+    assert on is not None and back is not None
+    chosen_s = sum(st.action.duration_s for st in (*on, *back))
+    short = replace(PlanSettings(), node_budget=STEP_ON_NODE_BUDGET)
+    totals = []
+    for tread in _tread_goals(landed):
+        if not after.stripe_legal(tread.stripe(), tread.h):
+            continue
+        walk_on = plan(after, choice.stance, Goal(tread), None, short)
+        if walk_on.status != "found":
+            continue
+        end = walk_on.path[-1].stance if walk_on.path else choice.stance
+        walk_back = walk_to(after, end, home, None)
+        if walk_back is not None:
+            totals.append(sum(st.action.duration_s for st in (*walk_on.path, *walk_back)))
+    assert len(totals) > 1 and chosen_s == min(totals)
