@@ -223,6 +223,11 @@ class LocalExecutor:
         with self._lock:
             return self._outstanding < self.max_workers
 
+    def _take_slot(self) -> int | None:
+        """A free stop flag for a spare (None when every one is in use)."""
+        with self._lock:
+            return self._free_slots.pop() if self._free_slots else None
+
     def map(
         self,
         tasks: Sequence[PatchTask],
@@ -244,9 +249,7 @@ class LocalExecutor:
             for s in list(waiting):
                 if not s.needed(by_patch):
                     waiting.remove(s)
-                elif self._free_slots and (self._idle() or not running):
-                    with self._lock:
-                        slot = self._free_slots.pop()
+                elif (self._idle() or not running) and (slot := self._take_slot()) is not None:
                     self._stop_flags[slot] = 0
                     spare_running[self._submit(_solve_spare, s.task, slot)] = (s, slot)
                     waiting.remove(s)
