@@ -179,7 +179,8 @@ def row(
 def print_table(rows: list[dict[str, Any]]) -> None:
     head = (
         f"{'structure':16} {'strat':6} {'seed':>4} {'vox':>5} {'win':>3} {'patch':>5} {'uniq':>4} "
-        f"{'on_tgt':>6} {'leg50':>5} {'leg90':>5} {'steps':>6} {'train_s':>7} {'wall_s':>7} "
+        f"{'conceiv':>7} {'in_bnd':>7} {'on_tgt':>6} {'leg50':>5} {'leg90':>5} {'steps':>6} "
+        f"{'train_s':>7} {'wall_s':>7} "
         f"{'cover':>6} {'unst':>4} {'ok':>3} {'blocks':>6} {'stag':>5}"
     )
     print(head)
@@ -187,7 +188,7 @@ def print_table(rows: list[dict[str, Any]]) -> None:
         print(
             f"{r['structure']:16} {r['strategy']:6} {'' if r['seed'] is None else r['seed']:>4} "
             f"{r['voxels']:>5} {r['windows']:>3} {r['patches']:>5} {r['unique']:>4} "
-            f"{r['on_target']:>6} "
+            f"{r['conceivable']:>7} {r['in_bounds']:>7} {r['on_target']:>6} "
             f"{r['legal_median']:>5.0f} {r['legal_p90']:>5.0f} {r['env_steps']:>6} "
             f"{r['train_s']:>7.1f} {r['wall_s']:>7.1f} {r['coverage']:>6.3f} "
             f"{r['unstable_voxels']:>4} {'yes' if r['buildable'] else 'NO':>3} {r['blocks']:>6} "
