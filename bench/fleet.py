@@ -60,17 +60,14 @@ from services.planner.registry import ModelRegistry
 from services.stability.handlers import handle_analyse, handle_load_map
 from services.twin.handlers import handle_cycle
 
-THESIS_STEP_ON = {2: "26-37 %", 4: "10 %"}
-"""§6.4: the step-on overhead by fleet size ("26-37 % at two robots and 10 % at four robots on
-the voxel cart"; the voxel cart is the thesis's only four-robot build, Table D.3, and no
-two-robot cart is reported)."""
-
 
 def thesis_step_on(name: str, robots: int) -> str:
-    """The thesis's step-on overhead for this structure and fleet, or "-" where it reports none."""
-    if (robots == 4) != (name == "voxel-cart"):
-        return "-"
-    return THESIS_STEP_ON.get(robots, "-")
+    """The thesis's step-on overhead for this structure and fleet, or "-" where it reports none
+    (§6.4: "26-37 % at two robots and 10 % at four robots on the voxel cart"; the voxel cart is
+    its only four-robot build, Table D.3, and it reports no two-robot cart)."""
+    if name == "voxel-cart":
+        return "10 %" if robots == 4 else "-"
+    return "26-37 %" if robots == 2 else "-"
 
 
 GAP_CELLS = 6

@@ -225,6 +225,7 @@ def _spares(
     scaffold: NDArray[np.int64] | None,
     settings: PlanSettings,
     dec: Decomposition,
+    band_windows: set[int],
     whole: frozenset[int],
     todo: list[PatchTask],
     memo: _Memo,
@@ -234,9 +235,8 @@ def _spares(
     if settings.strategy != "rl" or not settings.spares or not settings.repeats:
         return []
     training = {t.patch_id for t in todo}
-    windows = [p.window for p in dec.patches]
     out = []
-    for w in sorted({w for w in windows if windows.count(w) > 1}):
+    for w in sorted(band_windows):
         watch = frozenset(p.representative for p in dec.patches if p.window == w) & training
         if not watch:
             continue
@@ -288,7 +288,9 @@ def _plan_pass(
             todo.append(t)
         else:
             results[t.patch_id] = dataclasses.replace(hit, patch_id=t.patch_id)
-    spares = _spares(cells, scaffold, settings, dec, whole, todo, memo)
+    windows = [p.window for p in dec.patches]
+    band_windows = {w for w in windows if windows.count(w) > 1}
+    spares = _spares(cells, scaffold, settings, dec, band_windows, whole, todo, memo)
     for r in executor.map(todo, on_done, [s for s, _ in spares]):
         results[r.patch_id] = r
         memo.known[_content(dec.patch(r.patch_id))] = r
@@ -300,8 +302,6 @@ def _plan_pass(
                 memo.speculative.append(s.result)
             else:
                 memo.ahead[key] = s.result
-    windows = [p.window for p in dec.patches]
-    band_windows = {w for w in windows if windows.count(w) > 1}
     band_failed = any(
         dec.patch(pid).window in band_windows and not r.complete for pid, r in results.items()
     )
