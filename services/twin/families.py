@@ -131,6 +131,17 @@ heights at which the gesture validates on an open site with the lengths of ``dim
 says every family reaches 0 to 2, which these assumed lengths do not give."""
 
 
+def block_drop_heights(family: Family, courses: int) -> tuple[int, ...]:
+    """The heights of a block's bottom above the planted sole, voxels, at which ``family`` may
+    set a block of ``courses`` courses, in trial order: the family's own heights, then those at
+    which the course the gripper holds, the top one, is at one of them (Table 2.2's z is the
+    height the arm reaches, and the gripper latches a block by its top: a two-course block with
+    its top course a voxel below the stance has its bottom two below). Validation still decides
+    each: the keyframes' IK reaches for the latch and the sweep checks every course."""
+    shifted = tuple(d - (courses - 1) for d in family.drop_heights)
+    return family.drop_heights + tuple(d for d in shifted if d not in family.drop_heights)
+
+
 def _fam(
     style: Style,
     offset: str,

@@ -50,6 +50,7 @@ from services.twin.families import (
     FAMILIES,
     QUARTER_TURNS,
     Family,
+    block_drop_heights,
     placed_orientation,
 )
 from services.twin.kinematics import IkSettings, flat_pose, ik
@@ -230,7 +231,7 @@ def validate_family(
         return _fail(family, drop_height, "parity", f"the {family.swing_foot} foot is planted")
     if offset != want:
         return _fail(family, drop_height, "stance", f"feet {offset} apart, not a resting stance")
-    if drop_height not in family.drop_heights:
+    if drop_height not in block_drop_heights(family, catalog_block(block.name).courses):
         return _fail(family, drop_height, "out of reach", "the family has no such drop height")
     seat_bottom = planted.h + HALF_VOXELS_PER_VOXEL * drop_height
     if planted.h % HALF_VOXELS_PER_VOXEL or seat_bottom < 0:
@@ -419,12 +420,15 @@ def choose_placement(
     )
     landed = frozenset((i, j, HALF_VOXELS_PER_VOXEL * k + d) for i, j, k in target for d in (0, 1))
     k_low = min(c[2] for c in target)
+    courses = catalog_block(block_name).courses
     cur = robot_stance.heading % N_HEADINGS
     # The robot's own facing first, then a quarter turn either way, then about-face.
     headings = sorted(range(N_HEADINGS), key=lambda h: min((h - cur) % 4, (cur - h) % 4))
     walks = 0
     for family in order:
-        for drop in (d for d in s.drop_heights if d in family.drop_heights):
+        offered = block_drop_heights(family, courses)
+        tried = (*s.drop_heights, *(d - (courses - 1) for d in s.drop_heights))
+        for drop in (d for d in dict.fromkeys(tried) if d in offered):
             planted_h = HALF_VOXELS_PER_VOXEL * (k_low - drop)
             if planted_h < 0:
                 continue

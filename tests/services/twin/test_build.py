@@ -272,6 +272,23 @@ def test_a_chain_on_a_wall_is_built_member_by_member() -> None:
     replay_is_legal(result)
 
 
+def test_a_chained_bridge_over_a_gap_is_built() -> None:
+    """The simple bench's seat over a shorter pair of legs: a 2x12x2-o2-y chain spanning the
+    gap. Its middle member is in reach only from the top course of the one before it, two
+    voxels above its bottom: the gripper holds its top course a voxel below the stance."""
+    blocks = [
+        BlockPlacement(block="2x4", yaw_quarter_turns=0, anchor=(0, 0, 0)),
+        BlockPlacement(block="2x4", yaw_quarter_turns=0, anchor=(14, 0, 0)),
+        BlockPlacement(block="2x4", yaw_quarter_turns=1, anchor=(0, 0, 1)),
+        BlockPlacement(block="2x4", yaw_quarter_turns=1, anchor=(0, 2, 1)),
+        BlockPlacement(block="2x12x2-o2-y-chain", yaw_quarter_turns=1, anchor=(2, 0, 1)),
+    ]
+    result = build_structure(blocks)
+    assert result.failed == (), result.failed
+    assert result.placements_done == result.placements_planned == 7
+    replay_is_legal(result)
+
+
 def test_a_planned_cycle_is_the_executors_cycle() -> None:
     """``plan_cycle`` (the ``cycle`` procedure's planner) gives the moves the executor plays for
     the first block of the 4³ cube: same actions, durations and stances, same landing."""

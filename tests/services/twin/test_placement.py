@@ -17,6 +17,7 @@ from services.twin.families import (
     FAMILIES,
     STYLES,
     Family,
+    block_drop_heights,
     landing_cells_2x2,
     pickup_orientation,
     placed_orientation,
@@ -233,6 +234,30 @@ def test_drop_heights_against_a_plinth() -> None:
     check = validate_family(platform, high, side, Payload(), -1)
     assert check.ok, check.detail
     assert {c[2] for c in check.landing_cells} == {0}
+
+
+def test_a_two_course_block_may_hang_its_lower_course_below_the_reach() -> None:
+    """Table 2.2's z is where the gripper is: a family that reaches a voxel below the stance
+    sets a two-course block with its top course there and its bottom two voxels down; a
+    one-course block, and a family that reaches no lower than the stance, gain nothing."""
+    side_corner = BY_NAME["side_corner_left"]  # offers 0 and -1
+    assert block_drop_heights(side_corner, 1) == side_corner.drop_heights
+    assert block_drop_heights(side_corner, 2) == (*side_corner.drop_heights, -2)
+    above = BY_NAME["from_behind"]  # 0, 1, 2: a two-course block's bottom may go to -1
+    assert block_drop_heights(above, 2) == (*above.drop_heights, -1)
+    for family in FAMILIES:
+        if -1 not in family.drop_heights:
+            continue
+        stance = resting(family, Foot(0, 0, 4, 0), 0)  # soles two voxels up, on a platform
+        platform = World.from_cells((i, j, k) for f in stance.feet for i, j in f.stripe()
+                                    for k in (0, 1))  # fmt: skip
+        tall = Payload("2x2x2")
+        assert not validate_family(platform, stance, family, Payload(), -2).ok
+        check = validate_family(platform, stance, family, tall, -2)
+        if check.ok:
+            assert {c[2] for c in check.landing_cells} == {0, 1}
+            return
+    raise AssertionError("no family sets a two-course block two voxels below its stance")
 
 
 def test_a_wall_beside_the_stance_is_a_collision() -> None:
