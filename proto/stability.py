@@ -142,8 +142,12 @@ class CertifyReply(Message):
 
 
 class LoadMapRequest(Message):
+    """A state's robot-load map; with ``cells``, only those of its walkable top cells (a stance
+    check needs the cells under the feet it checks, not the whole top)."""
+
     structure: StructureInput
     settings: SolveSettings = Field(default_factory=SolveSettings)
+    cells: Cells | None = None
 
 
 class LoadMapReply(Message):

@@ -9,9 +9,10 @@ stance there is checked, with the column standing on the ground beside or inside
 walkable top cell's largest admissible point load P_k, and by its convexity rule a load F with
 sum F_k / P_k <= 1 is admissible (``services/stability/loadmap.py``): the stance stands. Where
 the rule does not decide (the sum above 1), the exact force balance with those loads answers.
-One load map per state of the structure, kept while the state lasts. Every other robot standing
-on the structure while the stance is held adds its own feet's loads to the same check (the
-convexity rule holds for any set of loads, and the exact solve takes them all).
+The map is asked only on the cells the checks load (one limit-load solve per cell; a large
+state's whole top is hundreds) and kept, growing, while the state lasts. Every other robot
+standing on the structure while the stance is held adds its own feet's loads to the same check
+(the convexity rule holds for any set of loads, and the exact solve takes them all).
 
 Pure module: the service passes the two queries in (``stability_service_judge``).
 """
@@ -38,9 +39,11 @@ from proto.twin import StanceState
 from services.fleet.simulate import Cell, StanceJudge
 
 LoadMapFn = Callable[
-    [Sequence[tuple[str, tuple[Cell, ...]]]], tuple[NDArray[np.int64], NDArray[np.float64]]
+    [Sequence[tuple[str, tuple[Cell, ...]]], Sequence[Cell]],
+    tuple[NDArray[np.int64], NDArray[np.float64]],
 ]
-"""The load map of a state: (cells (n, 3), max_load_n (n,))."""
+"""The load map of a state on the given cells: (cells (n, 3), max_load_n (n,)), the walkable
+top cells among them (a cell with a block on it admits no point load of its own)."""
 
 StandsFn = Callable[[Sequence[tuple[str, tuple[Cell, ...]]], Sequence[tuple[Cell, float]]], bool]
 """The exact check: does the state stand with these point loads (cell, newtons)?"""
@@ -63,11 +66,14 @@ def foot_loads(stance: StanceState, built: set[Cell]) -> list[tuple[Cell, float]
 
 def stability_judge(load_map: LoadMapFn, stands: StandsFn) -> tuple[StanceJudge, dict[str, int]]:
     """A ``StanceJudge`` over the two queries, and its counters (``by_map``: decided by the
-    load map; ``exact``: exact solves; ``rejected``: stances that do not stand). The judge
-    takes the state's blocks, the stances to check and, per stance, the other robots'
-    stances held on the structure at the same time."""
-    counts = {"by_map": 0, "exact": 0, "rejected": 0}
-    cache: dict[tuple[int, tuple[Cell, ...]], dict[Cell, float]] = {}
+    load map; ``exact``: exact solves; ``rejected``: stances that do not stand;
+    ``mapped_cells``: cells the load map was asked for). The judge takes the state's blocks,
+    the stances to check and, per stance, the other robots' stances held on the structure at
+    the same time."""
+    counts = {"by_map": 0, "exact": 0, "rejected": 0, "mapped_cells": 0}
+    state: list[tuple[int, tuple[Cell, ...]]] = []
+    limit: dict[Cell, float] = {}
+    asked: set[Cell] = set()
 
     def judge(
         blocks: Sequence[tuple[str, tuple[Cell, ...]]],
@@ -75,21 +81,31 @@ def stability_judge(load_map: LoadMapFn, stands: StandsFn) -> tuple[StanceJudge,
         others: Sequence[Sequence[StanceState]] = (),
     ) -> int | None:
         key = (len(blocks), blocks[-1][1])
-        if key not in cache:
-            cells, max_load = load_map(blocks)
-            cache.clear()  # one state at a time: the next query is the next state
-            cache[key] = {
-                (int(c[0]), int(c[1]), int(c[2])): float(p)
-                for c, p in zip(cells, max_load, strict=True)
-            }
-        limit = cache[key]
+        if state != [key]:  # one state at a time: the next query is the next state
+            state[:] = [key]
+            limit.clear()
+            asked.clear()
         built = {c for _, cs in blocks for c in cs}
+        per_stance: list[list[tuple[Cell, float]]] = []
         for n, stance in enumerate(stances):
             loads = foot_loads(stance, built)
+            if loads:
+                for other in others[n] if n < len(others) else ():
+                    loads += foot_loads(other, built)
+            per_stance.append(loads)
+        # the map on the cells these checks load, those not asked before in this state
+        asked_now = {c for loads in per_stance for c, _ in loads} - asked
+        if asked_now:
+            cells, max_load = load_map(blocks, sorted(asked_now))
+            asked.update(asked_now)
+            counts["mapped_cells"] += len(asked_now)
+            limit.update(
+                ((int(c[0]), int(c[1]), int(c[2])), float(p))
+                for c, p in zip(cells, max_load, strict=True)
+            )
+        for n, loads in enumerate(per_stance):
             if not loads:
                 continue
-            for other in others[n] if n < len(others) else ():
-                loads += foot_loads(other, built)
             if (
                 all(c in limit for c, _ in loads)
                 and sum(f / max(limit[c], 1e-9) for c, f in loads) <= 1.0
@@ -124,9 +140,11 @@ def stability_service_judge(
     bus in the service, its handlers in-process in the bench)."""
 
     def mapped(
-        blocks: Sequence[tuple[str, tuple[Cell, ...]]],
+        blocks: Sequence[tuple[str, tuple[Cell, ...]]], cells: Sequence[Cell]
     ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
-        reply = load_map(LoadMapRequest(structure=structure_input(blocks), settings=settings))
+        wanted = np.asarray(cells, dtype=np.int32).reshape(-1, 3)
+        request = LoadMapRequest(structure=structure_input(blocks), settings=settings, cells=wanted)
+        reply = load_map(request)
         return np.asarray(reply.cells, dtype=np.int64), np.asarray(
             reply.max_load_n, dtype=np.float64
         )

@@ -199,8 +199,9 @@ def handle_certify(request: CertifyRequest) -> CertifyReply:
 
 
 def handle_load_map(request: LoadMapRequest) -> LoadMapReply:
-    """The largest point load each walkable top cell admits."""
-    result = load_map(blocks_of(request.structure), _settings(request.settings))
+    """The largest point load each walkable top cell (of ``request.cells``, if given) admits."""
+    wanted = None if request.cells is None else np.asarray(request.cells, dtype=np.int64)
+    result = load_map(blocks_of(request.structure), _settings(request.settings), wanted)
     return LoadMapReply(
         cells=result.cells.astype(np.int32),
         max_load_n=result.max_load_n.astype(np.float64),

@@ -67,8 +67,12 @@ def top_cells(blocks: Sequence[Block]) -> NDArray[np.int64]:
 def load_map(
     blocks: Sequence[Block],
     settings: StabilitySettings = StabilitySettings(),  # noqa: B008 (frozen, immutable)
+    cells_of_interest: NDArray[np.int64] | None = None,
 ) -> LoadMap:
-    """The largest admissible downward point load (newtons) on each walkable top cell."""
+    """The largest admissible downward point load (newtons) on each walkable top cell, or, with
+    ``cells_of_interest`` ((m, 3)), on those of them that are walkable top cells (one limit-load
+    solve per cell: a stance check asks for the cells under its feet, a few dozen of the
+    hundreds a large state has)."""
     t0 = time.perf_counter()
     if not blocks:
         checked_model(settings)
@@ -76,6 +80,10 @@ def load_map(
     problem = prepare(blocks, settings)
     structure, lp, model = problem.structure, problem.lp, problem.model
     cells = top_cells(blocks)
+    if cells_of_interest is not None:
+        wanted = {tuple(int(v) for v in c) for c in np.asarray(cells_of_interest).reshape(-1, 3)}
+        cells = cells[[(int(c[0]), int(c[1]), int(c[2])) in wanted for c in cells]]
+        cells = cells.reshape(-1, 3)
     index = structure.lookup(cells)
     n_top = cells.shape[0]
 

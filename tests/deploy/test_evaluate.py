@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from deploy.cli import build_parser, main
-from deploy.evaluate import QUICK, SECTIONS, Profile, run_evaluation
+from deploy.evaluate import FULL, QUICK, SECTIONS, Profile, run_evaluation
 from deploy.evaluate_thesis import verdict
 from proto.bus import DEFAULT_ROUTER_ENDPOINT
 
@@ -73,6 +73,8 @@ def test_a_tiny_evaluation_through_a_real_site(tmp_path: Path) -> None:
     assert "Summary" in md and "§6.5 Fig. 6.9" in md and "worse than the thesis" in md
     saved = json.loads((out / "results.json").read_text())
     assert saved["sections"]["stability"]["load_maps"][0]["checks"] == 3
+    assert saved["sections"]["builds"]["check_stances"] is True
+    assert "Every stance of every build was checked" in md
 
 
 def test_the_verdict_says_worse_plainly() -> None:
@@ -95,6 +97,7 @@ def test_evaluate_has_help_with_an_example(capsys: pytest.CaptureFixture[str]) -
 
 def test_the_quick_profile_runs_every_section_in_small() -> None:
     assert QUICK.rl_max_env_steps is not None and len(QUICK.seeds) >= 2
+    assert QUICK.check_stances and not FULL.check_stances  # the full builds: hours with them
     assert set(SECTIONS) == {"patterns", "sequences", "evolution", "builds", "cost", "stability"}
 
 

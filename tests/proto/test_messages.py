@@ -542,7 +542,9 @@ EXAMPLES: dict[type[Message], Message] = {
         total_s=0.5,
         cold_fallbacks=0,
     ),
-    LoadMapRequest: LoadMapRequest(structure=BLOCKS),
+    LoadMapRequest: LoadMapRequest(
+        structure=BLOCKS, cells=np.array([[0, 0, 0], [1, 0, 0]], dtype=np.int32)
+    ),
     LoadMapReply: LoadMapReply(
         cells=CELLS, max_load_n=np.array([1.0, 2.0, 3.0, np.inf]), solve_s=0.1
     ),

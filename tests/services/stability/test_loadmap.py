@@ -93,3 +93,17 @@ def test_an_unstable_state_admits_nothing() -> None:
     result = load_map(cantilever(12), StabilitySettings(t_snap_n=SNAP_FIT_WORN_N))
     assert result.extra["state_stands"] == 0.0
     assert np.all(result.max_load_n == 0.0)
+
+
+@pytest.mark.parametrize("name", sorted(STATES))
+def test_a_map_on_some_cells_is_the_whole_map_there(name: str) -> None:
+    """Asked on a few cells (some under blocks, one off the structure), the map answers for the
+    walkable top cells among them with the whole map's limits (the same LP per cell)."""
+    blocks, settings = STATES[name]
+    whole = load_map(blocks, settings)
+    picked = whole.cells[::3]
+    covered = np.array([[int(picked[0][0]), int(picked[0][1]), int(picked[0][2]) - 1]])
+    asked = np.concatenate([picked, covered, [[99, 99, 99]]])
+    part = load_map(blocks, settings, asked)
+    assert part.cells.tolist() == picked.tolist()
+    np.testing.assert_allclose(part.max_load_n, whole.max_load_n[::3], rtol=1e-6, atol=1e-6)
