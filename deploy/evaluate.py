@@ -140,8 +140,10 @@ FULL: Final = Profile(
     loadmap_structures=("simple-bench", "voxel-cart"),
     loadmap_checks=40,
     seeds=(0, 1, 2),
+    check_stances=False,
 )
-"""The full profile: every structure, the policy uncapped over three seeds."""
+"""The full profile: every structure, the policy uncapped over three seeds; its builds do not
+check stances (``Profile.check_stances``: hours on the archway, c-pod and cart)."""
 
 
 # -- the run -----------------------------------------------------------------------------------

@@ -195,6 +195,14 @@ def builds_report(data: dict[str, Any], out: Path) -> Section:
         "costs 26-37 % at two robots and 10 % at four; the parallel build divides the "
         "sequential one by the fleet size).",
     )
+    if data.get("check_stances", True):
+        sec.text("Every stance of every build was checked with the stability service.")
+    else:
+        sec.text(
+            "These builds did not check stances with the stability service (as the thesis's "
+            "did not): on the larger structures one check costs seconds here, a limit-load or "
+            "exact solve per stance. The quick profile's builds check every stance."
+        )
     table_rows = []
     for r in rows:
         seq, step, par = (

@@ -93,6 +93,11 @@ class Profile:
     """Exact solves per load-map structure (evenly spaced walkable top cells)."""
     seeds: tuple[int, ...] = (0, 1)
     """The policy's seeds."""
+    check_stances: bool = True
+    """Whether the fleet's builds check every stance with the stability service (the build
+    job's default). Off, the builds are Fig. 6.8's as the thesis ran them, with no stance
+    checks: on a 1,700-voxel state one check costs seconds here (a limit-load or exact solve
+    per stance), so the full profile's fifteen builds would take hours."""
     warm_start: bool = True
     """Start every patch's policy from the registry's cantilever policy (§3.3.4, §3.4.2),
     trained first on a fresh site (minutes here); False trains each patch from scratch."""
@@ -346,7 +351,11 @@ def builds_section(ctx: Context) -> dict[str, Any]:
             reply = ctx.client.run_job(
                 FLEET_BUILD,
                 FleetBuildRequest(
-                    scene=scene, real_mode=step_on, sequential=sequential, play=False
+                    scene=scene,
+                    real_mode=step_on,
+                    sequential=sequential,
+                    play=False,
+                    check_stances=ctx.profile.check_stances,
                 ),
                 timeout_s=JOB_TIMEOUT_S,
             )
@@ -359,7 +368,7 @@ def builds_section(ctx: Context) -> dict[str, Any]:
                 "wall_s": reply.wall_s,
             }
         rows.append(row)
-    return {"builds": rows}
+    return {"builds": rows, "check_stances": ctx.profile.check_stances}
 
 
 # -- §6.5: solid cubes and throughput ----------------------------------------------------------
