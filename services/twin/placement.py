@@ -120,7 +120,8 @@ class PlacementSettings:
     """Selection settings; the defaults are §4.6's."""
 
     drop_heights: tuple[int, ...] = DROP_HEIGHTS_VOXELS
-    """Drop heights to try, in order (each also needs the family to offer it)."""
+    """Drop heights to try, in order (each also needs the family to offer it); a block of two
+    courses then tries each with its top course there (``families.block_drop_heights``)."""
     max_walks: int = MAX_WALKS
     """Walks planned before giving up on the block."""
     plan_settings: PlanSettings | None = None
