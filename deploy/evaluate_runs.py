@@ -335,16 +335,26 @@ def builds_section(ctx: Context) -> dict[str, Any]:
             ctx.note(f"builds: {name}: the search covers {plan.coverage:.0%}; the policy plans it")
             by_policy, _ = ctx.plan(name, "rl", ctx.profile.seeds[0])
             plan = by_policy if by_policy.coverage > plan.coverage else plan
-        entry = SceneStructure(
-            id=name[:32], name=name, blocks=list(plan.structure.blocks), robots=robots
-        )
+        blocks, coverage = list(plan.structure.blocks), plan.coverage
+        strategy: str = plan.strategy
+        if coverage < 1.0:  # a target the mask cannot build as it is grows first (§3.4)
+            ctx.note(f"builds: {name}: the plans cover {coverage:.0%}; the evolver grows it")
+            grown = ctx.client.run_job(
+                EVOLVE,
+                EvolveRequest(target=ctx.voxels(name).grid, name=name, strategy="search"),
+                timeout_s=JOB_TIMEOUT_S,
+            )
+            if grown.coverage > coverage:
+                blocks, coverage = list(grown.structure.blocks), grown.coverage
+                strategy = f"evolved ({grown.outcome}), search"
+        entry = SceneStructure(id=name[:32], name=name, blocks=blocks, robots=robots)
         scene = VillageScene(name=f"eval-{name}"[:64], structures=[entry])
         row: dict[str, Any] = {
             "structure": name,
             "robots": robots,
             "voxels": ctx.voxels(name).n_cells,
-            "plan_coverage": plan.coverage,
-            "plan_strategy": plan.strategy,
+            "plan_coverage": coverage,
+            "plan_strategy": strategy,
         }
         for mode, step_on, sequential in BUILD_MODES:
             ctx.note(f"builds: {name} ({robots} robots) {mode}")
